@@ -1,0 +1,5 @@
+import sys
+
+from lightlab.cli import main
+
+sys.exit(main())

@@ -1,0 +1,35 @@
+"""``lightlab validate DIR [--full]``: check a BOP dataset folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _run(args: argparse.Namespace) -> int:
+    from lightlab.bop.validate import validate_dataset
+
+    # A missing folder raises DatasetError, which the main CLI turns into exit code 2.
+    problems = validate_dataset(Path(args.dir), full=args.full, max_images_per_scene=args.max_images)
+    for p in problems:
+        print(p.format())
+    if problems:
+        files = {p.file for p in problems}
+        print(f"{args.dir}: {len(problems)} problem(s) in {len(files)} file(s)")
+        return 1
+    print(f"{args.dir}: valid BOP dataset, no problems found")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``validate`` sub-command; its ``func(args)`` returns the exit code
+    (0 valid, 1 problems found)."""
+    p = subparsers.add_parser("validate", help="check a BOP dataset folder (no bop_toolkit needed)",
+                              description="Check a BOP dataset folder against the format rules.")
+    p.add_argument("dir", metavar="DIR", help="dataset root (holds models_eval/, test_*/ ...)")
+    p.add_argument("--full", action="store_true",
+                   help="run the pixel-level checks on every image (default: a sample per scene)")
+    p.add_argument("--max-images", type=int, default=8, metavar="N",
+                   help="images per scene for the pixel-level checks without --full (default 8)")
+    p.set_defaults(func=_run)
+    return p

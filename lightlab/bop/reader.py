@@ -1,0 +1,256 @@
+"""Read-only loader for any BOP scenewise dataset (bop_toolkit layout).
+
+Nothing here writes. Missing or malformed files raise :class:`DatasetError`
+naming the path. Units follow BOP: lengths in mm, rotations as (3, 3) arrays
+(row-major in the files), intrinsics ``cam_K`` as a (3, 3) array in px.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lightlab.errors import DatasetError
+from lightlab.io.atomic import read_json, read_png
+
+_IMAGE_KINDS = ("rgb", "depth", "gray")
+
+
+def _split_type(split: str) -> str | None:
+    """``test_L3`` -> ``L3``; ``test`` -> None (bop_toolkit joins split and type with ``_``)."""
+    return split.split("_", 1)[1] if "_" in split else None
+
+
+class BopDataset:
+    """A BOP scenewise dataset rooted at ``root``.
+
+    JSON files are parsed once and cached per instance (the dataset is assumed
+    not to change while it is read). Meshes are cached too.
+    """
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise DatasetError("dataset folder not found", file=str(self.root),
+                               expected="an existing BOP dataset folder", found="nothing")
+        self._cache: dict[Any, Any] = {}
+
+    # ------------------------------------------------------------------ helpers
+    def _json(self, path: Path, *, keys_to_int: bool = True, optional: bool = False) -> Any:
+        key = ("json", str(path))
+        if key in self._cache:
+            return self._cache[key]
+        if not path.is_file():
+            gz = path.with_name(path.name + ".gz")
+            if gz.is_file():
+                path = gz
+            elif optional:
+                self._cache[key] = None
+                return None
+            else:
+                raise DatasetError("required file is missing", file=str(path),
+                                   expected="a BOP JSON file", found="no such file")
+        try:
+            content = read_json(path, keys_to_int=keys_to_int)
+        except (ValueError, OSError) as exc:
+            raise DatasetError("cannot parse JSON", file=str(path), expected="valid JSON",
+                               found=str(exc)) from exc
+        self._cache[key] = content
+        return content
+
+    def _split_dir(self, split: str) -> Path:
+        d = self.root / split
+        if not d.is_dir():
+            raise DatasetError("split folder not found", file=str(d),
+                               expected=f"one of {self.splits()}", found="no such folder")
+        return d
+
+    def _scene_dir(self, split: str, scene_id: int) -> Path:
+        d = self._split_dir(split) / f"{int(scene_id):06d}"
+        if not d.is_dir():
+            raise DatasetError("scene folder not found", file=str(d),
+                               expected=f"a scene of {self.scene_ids(split)}", found="no such folder")
+        return d
+
+    @staticmethod
+    def _mat(value: Any, shape: tuple[int, ...], path: Path, where: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=np.float64)
+        n = int(np.prod(shape))
+        if arr.size != n:
+            raise DatasetError("wrong number of values", file=str(path), where=where,
+                               expected=f"{n} floats", found=f"{arr.size}")
+        return arr.reshape(shape)
+
+    # ------------------------------------------------------------------ layout
+    def splits(self) -> list[str]:
+        """Sub-folders of the root that hold at least one numeric scene folder, sorted."""
+        out = []
+        for d in sorted(p for p in self.root.iterdir() if p.is_dir()):
+            if any(c.is_dir() and c.name.isdigit() for c in d.iterdir()):
+                out.append(d.name)
+        return out
+
+    def scene_ids(self, split: str) -> list[int]:
+        """Numeric scene folder names of ``split`` as ints, sorted."""
+        d = self._split_dir(split)
+        return sorted(int(c.name) for c in d.iterdir() if c.is_dir() and c.name.isdigit())
+
+    # ------------------------------------------------------------------ scene files
+    def scene_camera(self, split: str, scene_id: int) -> dict[int, dict]:
+        """``scene_camera.json``: per im_id ``cam_K`` (3, 3) px, ``depth_scale`` (mm per PNG
+        unit, float), ``cam_R_w2c`` (3, 3) and ``cam_t_w2c`` (3,) mm when present; other keys
+        pass through unchanged."""
+        path = self._scene_dir(split, scene_id) / "scene_camera.json"
+        key = ("scene_camera", str(path))
+        if key in self._cache:
+            return self._cache[key]
+        raw = self._json(path)
+        out: dict[int, dict] = {}
+        for im_id, cam in raw.items():
+            where = f"image {im_id}"
+            if "cam_K" not in cam:
+                raise DatasetError("missing cam_K", file=str(path), where=where,
+                                   expected="cam_K (9 floats)", found=f"keys {sorted(cam)}")
+            rec = dict(cam)
+            rec["cam_K"] = self._mat(cam["cam_K"], (3, 3), path, where + " cam_K")
+            rec["depth_scale"] = float(cam.get("depth_scale", 1.0))
+            if "cam_R_w2c" in cam:
+                rec["cam_R_w2c"] = self._mat(cam["cam_R_w2c"], (3, 3), path, where + " cam_R_w2c")
+            if "cam_t_w2c" in cam:
+                rec["cam_t_w2c"] = self._mat(cam["cam_t_w2c"], (3,), path, where + " cam_t_w2c")
+            out[int(im_id)] = rec
+        self._cache[key] = out
+        return out
+
+    def scene_gt(self, split: str, scene_id: int) -> dict[int, list[dict]]:
+        """``scene_gt.json``: per im_id the list (gt_id order) of ``obj_id`` (int),
+        ``cam_R_m2c`` (3, 3), ``cam_t_m2c`` (3,) mm."""
+        path = self._scene_dir(split, scene_id) / "scene_gt.json"
+        key = ("scene_gt", str(path))
+        if key in self._cache:
+            return self._cache[key]
+        raw = self._json(path)
+        out: dict[int, list[dict]] = {}
+        for im_id, gts in raw.items():
+            lst = []
+            for gt_id, gt in enumerate(gts):
+                where = f"image {im_id}, gt {gt_id}"
+                try:
+                    rec = dict(gt)
+                    rec["obj_id"] = int(gt["obj_id"])
+                    rec["cam_R_m2c"] = self._mat(gt["cam_R_m2c"], (3, 3), path, where)
+                    rec["cam_t_m2c"] = self._mat(gt["cam_t_m2c"], (3,), path, where)
+                except KeyError as exc:
+                    raise DatasetError("missing field", file=str(path), where=where,
+                                       expected="obj_id, cam_R_m2c, cam_t_m2c",
+                                       found=f"no {exc}") from exc
+                lst.append(rec)
+            out[int(im_id)] = lst
+        self._cache[key] = out
+        return out
+
+    def scene_gt_info(self, split: str, scene_id: int) -> dict[int, list[dict]]:
+        """``scene_gt_info.json``: per im_id the list of ``bbox_obj``, ``bbox_visib`` ([x, y, w, h]
+        px), ``px_count_*`` (int) and ``visib_fract``, as stored."""
+        path = self._scene_dir(split, scene_id) / "scene_gt_info.json"
+        return {int(k): list(v) for k, v in self._json(path).items()}
+
+    def scene_light(self, split: str, scene_id: int) -> dict[int, dict] | None:
+        """lightlab's ``scene_light.json`` sidecar keyed by im_id, or None if absent."""
+        path = self._scene_dir(split, scene_id) / "scene_light.json"
+        raw = self._json(path, optional=True)
+        if raw is None:
+            return None
+        return {int(k): v for k, v in raw.items()}
+
+    # ------------------------------------------------------------------ models
+    def _models_dir(self, model_type: str | None) -> Path:
+        return self.root / ("models" if model_type is None else f"models_{model_type}")
+
+    def models_info(self, model_type: str | None = "eval") -> dict[int, dict]:
+        """``models_eval/models_info.json`` (``model_type="eval"``) or ``models/`` (None),
+        keyed by obj_id; lengths in mm."""
+        path = self._models_dir(model_type) / "models_info.json"
+        return {int(k): v for k, v in self._json(path).items()}
+
+    def model_mesh_mm(self, obj_id: int, model_type: str | None = "eval") -> tuple[np.ndarray, np.ndarray]:
+        """Vertices (V, 3) float64 mm and faces (F, 3) int64 of ``obj_{obj_id:06d}.ply``.
+
+        Loaded with trimesh without processing, so every stored vertex is kept
+        (the BOP metrics use all vertices of ``models_eval``)."""
+        path = self._models_dir(model_type) / f"obj_{int(obj_id):06d}.ply"
+        key = ("mesh", str(path))
+        if key in self._cache:
+            return self._cache[key]
+        if not path.is_file():
+            raise DatasetError("model file is missing", file=str(path),
+                               expected="a PLY mesh in mm", found="no such file")
+        import trimesh
+
+        try:
+            mesh = trimesh.load(path, process=False, force="mesh")
+        except Exception as exc:  # trimesh raises many types on bad files
+            raise DatasetError("cannot read PLY", file=str(path), expected="a triangle mesh",
+                               found=str(exc)) from exc
+        verts = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+        if verts.ndim != 2 or verts.shape[0] == 0:
+            raise DatasetError("model has no vertices", file=str(path),
+                               expected="at least one vertex", found=f"shape {verts.shape}")
+        verts.setflags(write=False)
+        faces.setflags(write=False)
+        self._cache[key] = (verts, faces)
+        return verts, faces
+
+    # ------------------------------------------------------------------ targets, images
+    def test_targets(self) -> list[dict]:
+        """``test_targets_bop19.json``: list of ``{scene_id, im_id, obj_id, inst_count}`` (ints)."""
+        path = self.root / "test_targets_bop19.json"
+        raw = self._json(path, keys_to_int=False)
+        if not isinstance(raw, list):
+            raise DatasetError("targets file is not a list", file=str(path),
+                               expected="a JSON list", found=type(raw).__name__)
+        out = []
+        for i, t in enumerate(raw):
+            try:
+                out.append({"scene_id": int(t["scene_id"]), "im_id": int(t["im_id"]),
+                            "obj_id": int(t["obj_id"]), "inst_count": int(t["inst_count"])})
+            except (KeyError, TypeError, ValueError) as exc:
+                raise DatasetError("bad target entry", file=str(path), where=f"item {i}",
+                                   expected="scene_id, im_id, obj_id, inst_count (ints)",
+                                   found=repr(t)) from exc
+        return out
+
+    def image_path(self, split: str, scene_id: int, im_id: int, kind: str) -> Path:
+        """Path of an image of ``kind`` (rgb | depth | gray). RGB/gray are ``.jpg`` for split
+        type ``pbr``, ``.png`` otherwise. The file is not required to exist."""
+        if kind not in _IMAGE_KINDS:
+            raise DatasetError("unknown image kind", where="image_path",
+                               expected=" | ".join(_IMAGE_KINDS), found=repr(kind))
+        ext = ".jpg" if kind != "depth" and _split_type(split) == "pbr" else ".png"
+        return self._scene_dir(split, scene_id) / kind / f"{int(im_id):06d}{ext}"
+
+    def mask_path(self, split: str, scene_id: int, im_id: int, gt_id: int, visib: bool) -> Path:
+        """Path of ``mask/`` (amodal) or ``mask_visib/`` PNG for one GT instance."""
+        sub = "mask_visib" if visib else "mask"
+        return self._scene_dir(split, scene_id) / sub / f"{int(im_id):06d}_{int(gt_id):06d}.png"
+
+    def read_depth_mm(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
+        """Depth image as float64 mm (PNG value x ``depth_scale``); 0 = no measurement."""
+        path = self.image_path(split, scene_id, im_id, "depth")
+        if not path.is_file():
+            raise DatasetError("depth image is missing", file=str(path),
+                               expected="a uint16 PNG", found="no such file")
+        cams = self.scene_camera(split, scene_id)
+        if int(im_id) not in cams:
+            raise DatasetError("image not in scene_camera.json", where=f"im_id {im_id}",
+                               file=str(self._scene_dir(split, scene_id) / "scene_camera.json"),
+                               expected=f"one of {sorted(cams)[:10]}...", found=str(im_id))
+        return read_png(path).astype(np.float64) * cams[int(im_id)]["depth_scale"]
+
+    def lightlab_info(self) -> dict | None:
+        """``lightlab_info.json`` at the root, or None when absent (non-lightlab dataset)."""
+        return self._json(self.root / "lightlab_info.json", keys_to_int=False, optional=True)
+

@@ -1,0 +1,314 @@
+"""Write BOP scenewise datasets (``bop-format.md`` sections 2, 3, 5-8).
+
+Inputs are numpy arrays in BOP units (mm, OpenCV camera axes, row-major R).
+Every file goes to a temporary name first and is renamed into place
+(:mod:`lightlab.io.atomic`), and every serialisation is deterministic, so
+identical inputs give byte-identical files (light levels rely on this: their
+geometry files must match byte for byte).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from lightlab.bop.gt_info import coco_annotations, coco_image_annotations, enumerate_test_targets_bop24
+from lightlab.io.atomic import (TMP_SUFFIX, atomic_write_bytes, atomic_write_json, png_bytes,
+                                write_exr_float32)
+from lightlab.plan.types import ObjectModel
+
+MODEL_DIRS = ("models", "models_eval")
+
+
+# ---------------------------------------------------------------------- models
+def ply_bytes(vertices_mm: np.ndarray, faces: np.ndarray, normals: np.ndarray | None = None) -> bytes:
+    """A binary little-endian PLY (float32 ``x y z [nx ny nz]``, ``list uchar int
+    vertex_indices``) as bop_toolkit's ``inout.load_ply`` and trimesh read it.
+
+    Deterministic: fixed header, no comments with dates.
+    """
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must be (N, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise ValueError(f"faces must be triangles (M, 3), got {f.shape}")
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError("face index out of range")
+    props = ["x", "y", "z"] + (["nx", "ny", "nz"] if normals is not None else [])
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(v)}"]
+    header += [f"property float {p}" for p in props]
+    header += [f"element face {len(f)}", "property list uchar int vertex_indices", "end_header"]
+    cols = v if normals is None else np.hstack([v, np.asarray(normals, dtype=np.float64)])
+    vbytes = np.ascontiguousarray(cols, dtype="<f4").tobytes()
+    face_dtype = np.dtype([("n", "u1"), ("idx", "<i4", (3,))])
+    frec = np.empty(len(f), dtype=face_dtype)
+    frec["n"] = 3
+    frec["idx"] = f
+    return ("\n".join(header) + "\n").encode("ascii") + vbytes + frec.tobytes()
+
+
+def model_vertex_normals(model: ObjectModel) -> np.ndarray:
+    """Per-vertex unit normals of the merged mesh: each part's own normals when
+    given, else trimesh's area-weighted normals of that part."""
+    import trimesh
+
+    out = []
+    for part in model.parts:
+        if part.vertex_normals is not None:
+            n = np.asarray(part.vertex_normals, dtype=np.float64)
+        else:
+            n = trimesh.Trimesh(part.vertices_m, part.faces, process=False).vertex_normals
+        out.append(np.asarray(n, dtype=np.float64))
+    return np.concatenate(out)
+
+
+def _max_pairwise_distance(points: np.ndarray, chunk: int = 2048) -> float:
+    best = 0.0
+    for i in range(0, len(points), chunk):
+        a = points[i:i + chunk]
+        d2 = ((a[:, None, :] - points[None, :, :]) ** 2).sum(-1)
+        best = max(best, float(d2.max()))
+    return float(np.sqrt(best))
+
+
+def mesh_diameter(vertices_mm: np.ndarray) -> float:
+    """Largest distance between any two vertices (mm), exactly: the maximum is
+    reached between convex-hull vertices, so only those are compared."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    v = np.unique(np.asarray(vertices_mm, dtype=np.float64), axis=0)
+    if len(v) < 2:
+        return 0.0
+    try:
+        v = v[ConvexHull(v).vertices]
+    except (QhullError, ValueError):
+        pass  # flat or degenerate: compare all points
+    return _max_pairwise_distance(v)
+
+
+def model_info(vertices_mm: np.ndarray, model: ObjectModel | None = None) -> dict:
+    """The ``models_info.json`` entry: ``diameter``, ``min_x/y/z``, ``size_x/y/z`` (mm)
+    and the model's symmetries when it has any."""
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    info = {"diameter": mesh_diameter(v)}
+    for k, axis in enumerate("xyz"):
+        info[f"min_{axis}"] = float(lo[k])
+        info[f"size_{axis}"] = float(hi[k] - lo[k])
+    if model is not None:
+        if model.symmetries_discrete:
+            info["symmetries_discrete"] = [[float(x) for x in m] for m in model.symmetries_discrete]
+        if model.symmetries_continuous:
+            info["symmetries_continuous"] = [
+                {"axis": [float(x) for x in s["axis"]], "offset": [float(x) for x in s["offset"]]}
+                for s in model.symmetries_continuous]
+    return info
+
+
+def write_models(root: str | os.PathLike, models: Sequence[ObjectModel]) -> dict[int, dict]:
+    """Write ``models/`` and ``models_eval/`` (same mesh in both): one
+    ``obj_{id:06d}.ply`` per annotated object (``obj_id`` 0, a distractor, is skipped) (mm, triangles, vertex normals) and
+    ``models_info.json``. ``models_info`` is computed from the float32 vertices as
+    stored, so a reader recomputes the same numbers. Returns the info by obj_id."""
+    root = Path(root)
+    infos: dict[int, dict] = {}
+    blobs: dict[int, bytes] = {}
+    for model in sorted(models, key=lambda m: m.obj_id):
+        if model.obj_id == 0:
+            continue  # distractor: never part of models/
+        if model.obj_id < 0:
+            raise ValueError(f"model {model.name!r}: obj_id must be >= 1, got {model.obj_id}")
+        if model.obj_id in blobs:
+            raise ValueError(f"duplicate obj_id {model.obj_id}")
+        verts, faces = model.merged_mesh_mm()
+        blobs[model.obj_id] = ply_bytes(verts, faces, model_vertex_normals(model))
+        stored = np.asarray(verts, dtype=np.float32).astype(np.float64)
+        infos[model.obj_id] = model_info(stored, model)
+    for sub in MODEL_DIRS:
+        for obj_id, blob in blobs.items():
+            atomic_write_bytes(root / sub / f"obj_{obj_id:06d}.ply", blob)
+        atomic_write_json(root / sub / "models_info.json", {str(k): v for k, v in infos.items()})
+    return infos
+
+
+# ---------------------------------------------------------------------- camera
+def write_camera_json(root: str | os.PathLike, K: np.ndarray, width: int, height: int,
+                      depth_scale: float) -> Path:
+    """``camera.json``: ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy`` (px), ``depth_scale``
+    (mm per depth-PNG unit)."""
+    K = np.asarray(K, dtype=np.float64)
+    return atomic_write_json(Path(root) / "camera.json", {
+        "cx": float(K[0, 2]), "cy": float(K[1, 2]), "depth_scale": float(depth_scale),
+        "fx": float(K[0, 0]), "fy": float(K[1, 1]), "height": int(height), "width": int(width)})
+
+
+def _floats(a: np.ndarray, n: int, what: str) -> list[float]:
+    arr = np.asarray(a, dtype=np.float64).reshape(-1)
+    if arr.size != n:
+        raise ValueError(f"{what}: expected {n} values, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what}: non-finite value")
+    return [float(x) for x in arr]
+
+
+def link_or_copy(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """Make ``dst`` a hard link to ``src`` (a copy where links are impossible),
+    atomically: link/copy to a temporary name, then ``os.replace``."""
+    src, dst = Path(src), Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.{os.getpid()}{TMP_SUFFIX}")
+    if tmp.exists():
+        tmp.unlink()
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+    return dst
+
+
+# ---------------------------------------------------------------------- scenes
+class SceneWriter:
+    """Writes one scene folder ``root/split/{scene_id:06d}``.
+
+    Per-image files are written by :meth:`add_image`; the scene JSONs by
+    :meth:`finish`. ``geometry_from``: an already written scene folder of a sibling
+    light level; depth and mask files whose bytes equal the ones there are
+    hard-linked to them instead of written again (same bytes, less disk).
+    """
+
+    def __init__(self, root: str | os.PathLike, split: str, scene_id: int, *,
+                 geometry_from: str | os.PathLike | None = None, coco: bool = True,
+                 dataset_name: str = "lightlab"):
+        if not str(split) or "/" in str(split):
+            raise ValueError(f"bad split name {split!r}")
+        self.root = Path(root)
+        self.split = str(split)
+        self.scene_id = int(scene_id)
+        self.dir = self.root / self.split / f"{self.scene_id:06d}"
+        self.geometry_from = Path(geometry_from) if geometry_from is not None else None
+        self.coco = coco
+        self.dataset_name = dataset_name
+        self._camera: dict[int, dict] = {}
+        self._gt: dict[int, list[dict]] = {}
+        self._gt_info: dict[int, list[dict]] = {}
+        self._light: dict[int, dict] = {}
+        self._coco_images: list[dict] = []
+        self._coco_anns: list[dict] = []
+        self._obj_ids: set[int] = set()
+
+    def _put(self, rel: str, data: bytes, *, geometry: bool) -> Path:
+        dst = self.dir / rel
+        if geometry and self.geometry_from is not None:
+            src = self.geometry_from / rel
+            if src.is_file() and src.stat().st_size == len(data) and src.read_bytes() == data:
+                return link_or_copy(src, dst)
+        return atomic_write_bytes(dst, data)
+
+    def add_image(self, im_id: int, K: np.ndarray, R_w2c: np.ndarray | None,
+                  t_w2c_mm: np.ndarray | None, depth_scale: float,
+                  gt: Sequence[tuple[int, np.ndarray, np.ndarray]], infos: Sequence[Mapping],
+                  masks: Sequence[np.ndarray], masks_visib: Sequence[np.ndarray],
+                  depth_uint16: np.ndarray, rgb_uint8: np.ndarray | None = None,
+                  hdr_float32: np.ndarray | None = None, light_record: Mapping | None = None) -> None:
+        """Write one image's files and keep its JSON entries.
+
+        - ``K`` (3, 3) px; ``R_w2c`` (3, 3) and ``t_w2c_mm`` (3,) mm, or None to omit;
+          ``depth_scale`` mm per PNG unit.
+        - ``gt``: ``(obj_id, R_m2c (3, 3), t_m2c_mm (3,))`` per instance in gt_id order;
+          ``infos``/``masks``/``masks_visib`` in the same order (see
+          :func:`lightlab.bop.gt_info.compute_gt_info`); masks bool (H, W).
+        - ``depth_uint16`` (H, W) PNG values; ``rgb_uint8`` (H, W, 3) sRGB;
+          ``hdr_float32`` (H, W, 3) linear (``hdr/*.exr``); ``light_record`` the
+          ``scene_light.json`` entry.
+        """
+        im_id = int(im_id)
+        if im_id in self._camera:
+            raise ValueError(f"image {im_id} added twice to {self.dir}")
+        n = len(gt)
+        if not (len(infos) == len(masks) == len(masks_visib) == n):
+            raise ValueError(f"image {im_id}: {n} GT instances but {len(infos)} infos, "
+                             f"{len(masks)} masks, {len(masks_visib)} visible masks")
+        depth = np.asarray(depth_uint16)
+        if depth.dtype != np.uint16 or depth.ndim != 2:
+            raise ValueError(f"image {im_id}: depth must be uint16 (H, W), got {depth.dtype} {depth.shape}")
+        h, w = depth.shape
+        cam = {"cam_K": _floats(K, 9, "cam_K"), "depth_scale": float(depth_scale)}
+        if R_w2c is not None:
+            cam["cam_R_w2c"] = _floats(R_w2c, 9, "cam_R_w2c")
+        if t_w2c_mm is not None:
+            cam["cam_t_w2c"] = _floats(t_w2c_mm, 3, "cam_t_w2c")
+        gt_entries = [{"cam_R_m2c": _floats(R, 9, "cam_R_m2c"), "cam_t_m2c": _floats(t, 3, "cam_t_m2c"),
+                       "obj_id": int(obj_id)} for obj_id, R, t in gt]
+        info_entries = [{"bbox_obj": [int(x) for x in i["bbox_obj"]],
+                         "bbox_visib": [int(x) for x in i["bbox_visib"]],
+                         "px_count_all": int(i["px_count_all"]), "px_count_valid": int(i["px_count_valid"]),
+                         "px_count_visib": int(i["px_count_visib"]),
+                         "visib_fract": float(i["visib_fract"])} for i in infos]
+        name = f"{im_id:06d}"
+        self._put(f"depth/{name}.png", png_bytes(depth), geometry=True)
+        for gt_id, (m, mv) in enumerate(zip(masks, masks_visib)):
+            for sub, arr in (("mask", m), ("mask_visib", mv)):
+                arr = np.asarray(arr, dtype=bool)
+                if arr.shape != (h, w):
+                    raise ValueError(f"image {im_id} gt {gt_id}: {sub} is {arr.shape}, depth is {(h, w)}")
+                self._put(f"{sub}/{name}_{gt_id:06d}.png", png_bytes(arr.astype(np.uint8) * 255),
+                          geometry=True)
+        if rgb_uint8 is not None:
+            rgb = np.asarray(rgb_uint8)
+            if rgb.dtype != np.uint8 or rgb.shape[:2] != (h, w):
+                raise ValueError(f"image {im_id}: rgb must be uint8 {(h, w)}, got {rgb.dtype} {rgb.shape}")
+            self._put(f"rgb/{name}.png", png_bytes(rgb), geometry=False)
+        if hdr_float32 is not None:
+            write_exr_float32(self.dir / "hdr" / f"{name}.exr", hdr_float32)
+        self._camera[im_id] = cam
+        self._gt[im_id] = gt_entries
+        self._gt_info[im_id] = info_entries
+        if light_record is not None:
+            self._light[im_id] = dict(light_record)
+        if self.coco:
+            self._coco_images.append({"file_name": f"rgb/{name}.png", "height": h, "id": im_id, "width": w})
+            obj_ids = [e["obj_id"] for e in gt_entries]
+            self._obj_ids.update(obj_ids)
+            first = len(self._coco_anns)
+            self._coco_anns += coco_image_annotations(im_id, obj_ids, info_entries, masks, masks_visib, first)
+
+    def finish(self) -> Path:
+        """Write ``scene_camera.json``, ``scene_gt.json``, ``scene_gt_info.json``,
+        ``scene_gt_coco.json`` (when enabled) and ``scene_light.json`` (when any image
+        has a light record; then every image must have one). Returns the scene folder."""
+        if self._light and set(self._light) != set(self._camera):
+            missing = sorted(set(self._camera) - set(self._light))
+            raise ValueError(f"{self.dir}: images {missing[:10]} have no light record")
+        atomic_write_json(self.dir / "scene_camera.json", {str(k): v for k, v in self._camera.items()})
+        atomic_write_json(self.dir / "scene_gt.json", {str(k): v for k, v in self._gt.items()})
+        atomic_write_json(self.dir / "scene_gt_info.json", {str(k): v for k, v in self._gt_info.items()})
+        if self.coco:
+            images = sorted(self._coco_images, key=lambda im: im["id"])
+            atomic_write_json(self.dir / "scene_gt_coco.json",
+                              coco_annotations(images, self._coco_anns, self._obj_ids,
+                                               description=self.dataset_name))
+        if self._light:
+            atomic_write_json(self.dir / "scene_light.json", {str(k): v for k, v in self._light.items()})
+        return self.dir
+
+
+def write_test_targets(root: str | os.PathLike, targets: Sequence[Mapping],
+                       targets_bop24: Sequence[Mapping] | None = None) -> tuple[Path, Path]:
+    """Write ``test_targets_bop19.json`` (``{scene_id, im_id, obj_id, inst_count}``) and
+    ``test_targets_bop24.json`` (``{scene_id, im_id}``; derived from the bop19 list when
+    not given)."""
+    root = Path(root)
+    t19 = [{"im_id": int(t["im_id"]), "inst_count": int(t["inst_count"]), "obj_id": int(t["obj_id"]),
+            "scene_id": int(t["scene_id"])} for t in targets]
+    t19.sort(key=lambda t: (t["scene_id"], t["im_id"], t["obj_id"]))
+    t24 = enumerate_test_targets_bop24(t19) if targets_bop24 is None else [
+        {"im_id": int(t["im_id"]), "scene_id": int(t["scene_id"])} for t in targets_bop24]
+    p19 = atomic_write_json(root / "test_targets_bop19.json", t19)
+    p24 = atomic_write_json(root / "test_targets_bop24.json", t24)
+    return p19, p24

@@ -1,0 +1,191 @@
+"""The ``lightlab`` command line.
+
+Every user error is a :class:`~lightlab.errors.LightlabError`: it is printed
+without a traceback and the process exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import warnings
+from pathlib import Path
+
+from lightlab import __version__
+from lightlab.errors import USER_ERROR_EXIT_CODE, LightlabError
+
+# sub-commands contributed by the stage packages: module with register(subparsers)
+_PLUGIN_MODULES = ("lightlab.bop.cli", "lightlab.viz.cli", "lightlab.eval.cli", "lightlab.models.cli")
+
+
+def _overrides(args) -> dict:
+    out = {}
+    if getattr(args, "spp", None) is not None:
+        out["render.spp"] = args.spp
+    if getattr(args, "variant", None) is not None:
+        out["render.variant"] = args.variant
+    for item in getattr(args, "set", None) or []:
+        if "=" not in item:
+            raise LightlabError("--set needs KEY=VALUE (e.g. camera.width=320)", found=item)
+        key, value = item.split("=", 1)
+        import yaml
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def cmd_render(args) -> int:
+    from lightlab.pipeline.run import Shard, render_plan
+    from lightlab.pipeline.summary import print_summary
+    from lightlab.plan.build import plan_from_file
+
+    plan = plan_from_file(args.recipe, _overrides(args))
+    shard = Shard.parse(args.shard) if args.shard else None
+    summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
+                          overwrite=args.overwrite, progress=not args.quiet)
+    print_summary(plan, summary)
+    return 0
+
+
+def cmd_merge(args) -> int:
+    from lightlab.pipeline.run import merge_datasets
+    from lightlab.plan.build import plan_from_file
+    from lightlab.render.variants import resolve_variant
+
+    plan = plan_from_file(args.recipe, _overrides(args))
+    root = merge_datasets(args.sources, args.out, plan, resolve_variant(plan.render.variant).variant)
+    print(f"merged {len(args.sources)} shard folders into {root}")
+    return 0
+
+
+def cmd_check(args) -> int:
+    from lightlab.plan.build import plan_from_file
+
+    plan = plan_from_file(args.recipe, _overrides(args))
+    n_img = sum(len(s.views) for s in plan.scenes)
+    levels = len(plan.lighting.levels) if plan.lighting else 1
+    print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels, "
+          f"{len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp")
+    return 0
+
+
+def cmd_schema(args) -> int:
+    from lightlab.recipe.schema import Recipe
+
+    schema = Recipe.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "lightlab recipe"
+    print(json.dumps(schema, indent=2))
+    return 0
+
+
+def cmd_preview(args) -> int:
+    from lightlab.pipeline.preview import preview
+
+    out = preview(args.recipe, args.out, views=args.views, spp=args.spp, width=args.width,
+                  overrides=_overrides(argparse.Namespace(spp=None, variant=args.variant, set=args.set)))
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_objects(args) -> int:
+    from lightlab.assets.envmaps import builtin_envmap_names
+    from lightlab.assets.library import builtin_object_names
+    from lightlab.assets.materials import material_preset_names
+
+    print("objects:   " + ", ".join(builtin_object_names()))
+    print("materials: " + ", ".join(material_preset_names()))
+    print("envmaps:   " + ", ".join(builtin_envmap_names()))
+    print("patterns:  stripes, dots, checker, uniform")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="lightlab", description="Physically-based BOP datasets and illumination stress tests "
+                                     "for 6D pose estimation.")
+    parser.add_argument("--version", action="version", version=f"lightlab {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def common_overrides(p):
+        p.add_argument("--spp", type=int, help="samples per pixel (overrides render.spp)")
+        p.add_argument("--variant", help="Mitsuba variant: auto, llvm_ad_rgb, scalar_rgb, cuda_ad_rgb, ...")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override any recipe value by its dotted path, e.g. camera.width=320 (repeatable)")
+
+    p = sub.add_parser("render", help="render a recipe into a BOP dataset (resumable)")
+    p.add_argument("recipe", help="recipe YAML")
+    p.add_argument("--out", required=True, help="dataset root folder")
+    common_overrides(p)
+    p.add_argument("--limit", type=int, help="render at most N scenes per split")
+    p.add_argument("--workers", type=int, default=1, help="parallel render processes on this machine")
+    p.add_argument("--shard", help="render part i of n (e.g. 0/4); merge with `lightlab merge`")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset from a different recipe")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("merge", help="merge shard folders (rendered with --shard) into one dataset")
+    p.add_argument("recipe")
+    p.add_argument("sources", nargs="+", help="shard dataset folders")
+    p.add_argument("--out", required=True)
+    common_overrides(p)
+    p.set_defaults(func=cmd_merge)
+
+    p = sub.add_parser("check", help="validate a recipe and plan it without rendering")
+    p.add_argument("recipe")
+    common_overrides(p)
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("preview", help="low-spp contact sheet: views as rows, light levels as columns")
+    p.add_argument("recipe")
+    p.add_argument("--out", default=None, help="PNG path (default: <recipe stem>_preview.png)")
+    p.add_argument("--views", type=int, default=3)
+    p.add_argument("--spp", type=int, default=8)
+    p.add_argument("--width", type=int, default=256, help="tile width in px (height keeps the aspect)")
+    p.add_argument("--variant", default=None)
+    p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_preview)
+
+    p = sub.add_parser("schema", help="print the JSON Schema of recipes (for editors)")
+    p.set_defaults(func=cmd_schema)
+
+    p = sub.add_parser("objects", help="list built-in objects, materials, envmaps and patterns")
+    p.set_defaults(func=cmd_objects)
+
+    for mod_name in _PLUGIN_MODULES:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError as exc:  # torch missing for the models, say
+            missing = mod_name
+            q = sub.add_parser(mod_name.split(".")[1], help=f"(unavailable: {exc})")
+            q.set_defaults(func=lambda a, e=exc, m=missing: _unavailable(m, e))
+            continue
+        mod.register(sub)
+    return parser
+
+
+def _unavailable(module: str, exc: Exception) -> int:
+    raise LightlabError(f"this command needs an optional dependency: {exc}",
+                        expected="pip install 'lightlab[eval]' (torch==2.13.0)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return USER_ERROR_EXIT_CODE
+    warnings.simplefilter("default")
+    try:
+        return int(args.func(args) or 0)
+    except LightlabError as exc:
+        print(f"lightlab {args.command}: error: {exc.format()}", file=sys.stderr)
+        return USER_ERROR_EXIT_CODE
+    except KeyboardInterrupt:
+        print("interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

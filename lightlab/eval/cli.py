@@ -1,0 +1,44 @@
+"""``lightlab eval`` sub-command (wired into ``lightlab/cli.py`` by :func:`register`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add ``eval`` to an argparse sub-parsers object; the handler is stored as ``func``."""
+    p = subparsers.add_parser(
+        "eval", help="score BOP19 results CSVs over the light levels and write a robustness report",
+        description="Score one BOP19 results CSV per (method, light level), named "
+                    "METHOD_DATASET-test-L{l}.csv, and write robustness.json/.csv, report.md and plots.")
+    p.add_argument("--dataset", required=True, help="BOP dataset folder with test_L* splits")
+    p.add_argument("--results", required=True, nargs="+", metavar="FILE", help="results CSVs (one per method and level)")
+    p.add_argument("--out", required=True, metavar="REPORT_DIR", help="output folder")
+    p.add_argument("--name", nargs="+", default=None, metavar="NAME",
+                   help="BOP-style names (METHOD_DATASET-test-Lx) to use instead of the file names, one per file")
+    p.add_argument("--baseline", default=None, help="method to compare against (default: the first)")
+    p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap RNG seed (default 0)")
+    p.add_argument("--metrics", nargs="+", default=None, help="subset of metric names (default: all)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler: run :func:`lightlab.eval.api.evaluate` and print where the report went.
+    Lightlab errors propagate (the main CLI prints them and exits 2)."""
+    from lightlab.eval.api import evaluate
+
+    rep = evaluate(args.dataset, args.results, args.out, names=args.name, baseline=args.baseline,
+                   n_boot=args.n_boot, boot_seed=args.seed, metrics=args.metrics, plots=not args.no_plots)
+    primary = "add_0.1d"
+    for m, md in rep["methods"].items():
+        cells = []
+        for lv, ld in md["levels"].items():
+            e = ld["metrics"].get(primary)
+            if e and e["value"] is not None:
+                cells.append(f"{lv} {100 * e['value']:.1f}%")
+        print(f"{m}: {primary} " + ", ".join(cells))
+    print(f"report written to {args.out}")
+    return 0

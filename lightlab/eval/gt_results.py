@@ -1,0 +1,54 @@
+"""BOP19 results CSVs built from a dataset's own GT, optionally perturbed (tests, sanity checks)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from lightlab.errors import LightlabError
+from lightlab.eval.results import HEADER, format_results_row
+from lightlab.io.atomic import atomic_write_text
+
+
+def results_from_gt(ds, split: str, out_dir: str | Path, method: str, rng: np.random.Generator | None = None, *,
+                    dataset_name: str | None = None, rot_noise_deg: float = 0.0, trans_noise_mm: float = 0.0,
+                    drop_frac: float = 0.0, time_s: float = -1.0) -> Path:
+    """Write ``METHOD_DATASET-SPLIT-SPLITTYPE.csv`` with one estimate per GT instance of the
+    targets of ``split``.
+
+    Noise: a rotation about a uniformly random axis by |N(0, rot_noise_deg)| degrees, applied
+    on the left (R' = dR R), and N(0, trans_noise_mm) per translation axis. ``drop_frac`` of
+    the estimates are left out at random. ``rng`` is required when any noise or dropping is
+    asked for. The score is 1 for every row."""
+    if not method.isalnum():
+        raise LightlabError("method name must be letters and digits only", where="method",
+                            expected="[A-Za-z0-9]+ (BOP file names split on '_' and '-')", found=method)
+    name = dataset_name or ds.root.name
+    if not name.isalnum():
+        raise LightlabError("dataset name must be letters and digits only", where="dataset_name",
+                            expected="[A-Za-z0-9]+", found=name)
+    if (rot_noise_deg or trans_noise_mm or drop_frac) and rng is None:
+        raise ValueError("pass a numpy.random.Generator for noise or dropping")
+    split_name, _, split_type = split.partition("_")
+    fname = f"{method}_{name}-{split_name}" + (f"-{split_type}" if split_type else "") + ".csv"
+    lines = [HEADER]
+    for tg in ds.test_targets():
+        gts = ds.scene_gt(split, tg["scene_id"])[tg["im_id"]]
+        inst = [g for g in gts if g["obj_id"] == tg["obj_id"]][: tg["inst_count"]]
+        for gt in inst:
+            R, t = gt["cam_R_m2c"], gt["cam_t_m2c"]
+            if rot_noise_deg:
+                axis = rng.normal(size=3)
+                axis /= np.linalg.norm(axis)
+                ang = np.radians(abs(rng.normal(0.0, rot_noise_deg)))
+                R = Rotation.from_rotvec(axis * ang).as_matrix() @ R
+            if trans_noise_mm:
+                t = t + rng.normal(0.0, trans_noise_mm, size=3)
+            if drop_frac and rng.random() < drop_frac:
+                continue
+            lines.append(format_results_row(tg["scene_id"], tg["im_id"], tg["obj_id"], 1.0, R, t, time_s))
+    path = Path(out_dir) / fname
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,246 @@
+"""BOP19-style matching of estimates to GT instances, and per-target errors for one split.
+
+Per (scene, image, object) target with ``inst_count`` = k (``test_targets_bop19.json``):
+the estimates are sorted by decreasing score and the top k kept; each, in that order,
+takes the still-unmatched GT instance of the same object with the lowest error. GT
+instances left unmatched get error = inf (a failure at every threshold). Matching is
+done separately for each error type, as bop_toolkit does, but with one threshold-free
+greedy pass per error type (bop_toolkit re-matches per threshold; the two agree whenever
+an image holds one instance of the object).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lightlab.errors import DatasetError
+from lightlab.eval import metrics as M
+
+#: error types computed per (estimate, GT) pair; "rete" matches on max(re/5 deg, te/50 mm)
+ERROR_TYPES = ("add", "adds", "ad", "prj", "mssd", "mspd", "rete")
+VISIB_MIN = 0.1
+
+
+def greedy_match(scores: np.ndarray, errors: np.ndarray, k: int) -> np.ndarray:
+    """Greedy BOP matching inside one target.
+
+    ``scores`` (E,), ``errors`` (E, G) for E estimates and G GT instances. Keeps the top-k
+    estimates by score (stable for ties), then each takes the unmatched GT with the lowest
+    error. Returns (G,) int: the matched estimate index per GT, -1 when unmatched."""
+    scores = np.asarray(scores, dtype=np.float64)
+    errors = np.asarray(errors, dtype=np.float64)
+    if errors.ndim != 2 or errors.shape[0] != len(scores):
+        raise ValueError(f"errors must be (E, G) with E = {len(scores)}, got {errors.shape}")
+    G = errors.shape[1]
+    match = np.full(G, -1, dtype=np.int64)
+    order = np.argsort(-scores, kind="stable")[: max(0, k)]
+    free = np.ones(G, dtype=bool)
+    for e in order:
+        free_idx = np.flatnonzero(free)
+        if free_idx.size == 0:
+            break
+        g = free_idx[np.argmin(errors[e, free_idx])]
+        match[g] = e
+        free[g] = False
+    return match
+
+
+@dataclass
+class ModelData:
+    """Per-object geometry used by the metrics (mm)."""
+
+    pts_mm: np.ndarray
+    hull_mm: np.ndarray
+    tree: M.ModelTree
+    diameter_mm: float
+    symmetric: bool
+    S_R: np.ndarray
+    S_t: np.ndarray
+
+    @classmethod
+    def from_dataset(cls, ds, obj_id: int, info: dict, max_sym_disc_step: float = 0.01) -> "ModelData":
+        pts, _ = ds.model_mesh_mm(obj_id, "eval")
+        if "diameter" not in info:
+            raise DatasetError("models_info entry has no diameter", file=str(ds.root / "models_eval" / "models_info.json"),
+                               where=f"obj {obj_id}", expected="diameter (mm)", found=f"keys {sorted(info)}")
+        S_R, S_t = M.symmetry_transforms(info, max_sym_disc_step)
+        return cls(pts_mm=pts, hull_mm=M.hull_points(pts), tree=M.ModelTree(pts),
+                   diameter_mm=float(info["diameter"]), symmetric=M.is_symmetric(info), S_R=S_R, S_t=S_t)
+
+
+@dataclass
+class SplitErrors:
+    """Per-target-instance ("unit") errors of one method on one split.
+
+    Each unit is one GT instance counted by the targets file. ``errors[name]`` (U,):
+    add/adds/ad/mssd in mm, prj in px, mspd in px scaled by 640/width, re in deg, te in mm;
+    inf when no estimate matched."""
+
+    split: str
+    scene_id: np.ndarray
+    im_id: np.ndarray
+    obj_id: np.ndarray
+    gt_id: np.ndarray
+    diameter_mm: np.ndarray
+    image_width_px: np.ndarray
+    errors: dict[str, np.ndarray] = field(default_factory=dict)
+    n_estimates_used: int = 0
+
+
+def _image_width(ds, split: str, scene_id: int, im_id: int, cache: dict) -> int:
+    if "camera" not in cache:
+        cam = ds.root / "camera.json"
+        from lightlab.io.atomic import read_json
+        cache["camera"] = read_json(cam) if cam.is_file() else None
+    if cache["camera"] and "width" in cache["camera"]:
+        return int(cache["camera"]["width"])
+    key = (split, scene_id)
+    if key not in cache:
+        from PIL import Image
+        for kind in ("rgb", "gray"):
+            p = ds.image_path(split, scene_id, im_id, kind)
+            if p.is_file():
+                with Image.open(p) as im:
+                    cache[key] = im.size[0]
+                break
+        else:
+            raise DatasetError("cannot find the image width", file=str(ds.root / "camera.json"),
+                               expected="camera.json with width, or rgb/gray images",
+                               found=f"neither for {split}/{scene_id:06d}")
+    return cache[key]
+
+
+def split_units(ds, split: str) -> dict:
+    """The GT instances that the targets file counts, for one split (geometry is shared by
+    all levels). Returns arrays scene_id, im_id, obj_id, gt_id, R (U,3,3), t (U,3), K (U,3,3),
+    width (U,), target index (U,) and k (targets' inst_count, per target)."""
+    targets = ds.test_targets()
+    rows = {"scene_id": [], "im_id": [], "obj_id": [], "gt_id": [], "R": [], "t": [], "K": [],
+            "width": [], "target": []}
+    ks = []
+    wcache: dict = {}
+    present = set(ds.scene_ids(split))
+    for ti, tg in enumerate(targets):
+        sc, im, obj, k = tg["scene_id"], tg["im_id"], tg["obj_id"], tg["inst_count"]
+        if sc not in present:
+            raise DatasetError("target scene missing from split", file=str(ds.root / "test_targets_bop19.json"),
+                               where=f"item {ti}", expected=f"a scene of {split}", found=str(sc))
+        gts = ds.scene_gt(split, sc).get(im)
+        if gts is None:
+            raise DatasetError("target image missing from scene_gt.json",
+                               file=str(ds.root / split / f"{sc:06d}" / "scene_gt.json"),
+                               where=f"target item {ti}", expected=f"im_id {im}", found="absent")
+        try:
+            infos = ds.scene_gt_info(split, sc).get(im)
+        except DatasetError:
+            infos = None
+        cand = [g for g, gt in enumerate(gts) if gt["obj_id"] == obj]
+        if infos is not None:
+            vis = [g for g in cand if float(infos[g].get("visib_fract", 1.0)) >= VISIB_MIN]
+            vis.sort(key=lambda g: -float(infos[g].get("visib_fract", 1.0)))
+            cand = vis if len(vis) >= k else vis + [g for g in cand if g not in vis]
+        cand = sorted(cand[:k])
+        if len(cand) < k:
+            raise DatasetError("target inst_count exceeds GT instances", file=str(ds.root / "test_targets_bop19.json"),
+                               where=f"item {ti}", expected=f"<= {len(cand)} instances of obj {obj}",
+                               found=f"inst_count {k}")
+        cam = ds.scene_camera(split, sc)[im]
+        w = _image_width(ds, split, sc, im, wcache)
+        for g in cand:
+            rows["scene_id"].append(sc); rows["im_id"].append(im); rows["obj_id"].append(obj)
+            rows["gt_id"].append(g); rows["R"].append(gts[g]["cam_R_m2c"]); rows["t"].append(gts[g]["cam_t_m2c"])
+            rows["K"].append(cam["cam_K"]); rows["width"].append(w); rows["target"].append(ti)
+        ks.append(k)
+    out = {key: np.asarray(v) for key, v in rows.items()}
+    out["R"] = out["R"].reshape(-1, 3, 3).astype(np.float64)
+    out["t"] = out["t"].reshape(-1, 3).astype(np.float64)
+    out["K"] = out["K"].reshape(-1, 3, 3).astype(np.float64)
+    out["k"] = np.asarray(ks, dtype=np.int64)
+    out["targets"] = targets
+    return out
+
+
+def pair_errors(models: dict[int, ModelData], obj_id: np.ndarray, R_e, t_e, R_g, t_g, K, width) -> dict[str, np.ndarray]:
+    """All error types for aligned (estimate, GT) pairs; batched per object."""
+    n = len(obj_id)
+    out = {name: np.empty(n) for name in ("add", "adds", "ad", "prj", "mssd", "mspd", "re", "te")}
+    for obj in np.unique(obj_id):
+        sel = np.flatnonzero(obj_id == obj)
+        md = models[int(obj)]
+        a = (R_e[sel], t_e[sel], R_g[sel], t_g[sel])
+        out["add"][sel] = M.add_mm(*a, md.pts_mm)
+        out["adds"][sel] = M.adds_mm(*a, md.pts_mm, md.tree)
+        out["ad"][sel] = out["adds"][sel] if md.symmetric else out["add"][sel]
+        out["prj"][sel] = M.prj_px(*a, md.pts_mm, K[sel])
+        out["mssd"][sel] = M.mssd_mm(*a, md.hull_mm, md.S_R, md.S_t, pts_are_hull=True)
+        out["mspd"][sel] = M.mspd_normalised(M.mspd_px(*a, md.pts_mm, K[sel], md.S_R, md.S_t), width[sel])
+    out["re"] = M.re_deg(R_e, R_g)
+    out["te"] = M.te_mm(t_e, t_g)
+    out["rete"] = np.maximum(out["re"] / 5.0, out["te"] / 50.0)
+    return out
+
+
+def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None) -> SplitErrors:
+    """Match one results file (:class:`~lightlab.eval.results.Results`) against ``split`` and
+    return the per-unit errors."""
+    units = units if units is not None else split_units(ds, split)
+    U = len(units["obj_id"])
+    # Group units by target: key (scene, im, obj) -> list of unit indices.
+    tkey = {}
+    for u in range(U):
+        tkey.setdefault((int(units["scene_id"][u]), int(units["im_id"][u]), int(units["obj_id"][u])), []).append(u)
+    # Group estimates by the same key; keep top-k by score.
+    est_groups: dict[tuple, list[int]] = {}
+    for i in range(len(results)):
+        key = (int(results.scene_id[i]), int(results.im_id[i]), int(results.obj_id[i]))
+        if key in tkey:
+            est_groups.setdefault(key, []).append(i)
+    pair_e, pair_u, group_of_pair = [], [], []
+    kept: dict[tuple, np.ndarray] = {}
+    for key, idx in est_groups.items():
+        idx = np.asarray(idx)
+        k = len(tkey[key])
+        order = idx[np.argsort(-results.score[idx], kind="stable")][:k]
+        kept[key] = order
+        for e in order:
+            for u in tkey[key]:
+                pair_e.append(e); pair_u.append(u)
+    pair_e = np.asarray(pair_e, dtype=np.int64)
+    pair_u = np.asarray(pair_u, dtype=np.int64)
+    errs = {name: np.full(U, np.inf) for name in ERROR_TYPES}
+    errs["re"] = np.full(U, np.inf)
+    errs["te"] = np.full(U, np.inf)
+    if len(pair_e):
+        pe = pair_errors(models, units["obj_id"][pair_u], results.R[pair_e], results.t_mm[pair_e],
+                         units["R"][pair_u], units["t"][pair_u], units["K"][pair_u], units["width"][pair_u])
+        # Fast path: targets with one unit and one kept estimate -> the pair itself.
+        lookup = {}
+        for p, (e, u) in enumerate(zip(pair_e, pair_u)):
+            lookup[(int(e), int(u))] = p
+        for key, order in kept.items():
+            us = tkey[key]
+            if len(us) == 1 and len(order) == 1:
+                p = lookup[(int(order[0]), us[0])]
+                for name in ERROR_TYPES:
+                    errs[name][us[0]] = pe[name][p]
+                errs["re"][us[0]] = pe["re"][p]
+                errs["te"][us[0]] = pe["te"][p]
+                continue
+            for name in ERROR_TYPES:
+                mat = np.array([[pe[name][lookup[(int(e), u)]] for u in us] for e in order])
+                m = greedy_match(results.score[order], mat, len(order))
+                for gi, ei in enumerate(m):
+                    if ei >= 0:
+                        p = lookup[(int(order[ei]), us[gi])]
+                        errs[name][us[gi]] = pe[name][p]
+                        if name == "rete":
+                            errs["re"][us[gi]] = pe["re"][p]
+                            errs["te"][us[gi]] = pe["te"][p]
+    diam = np.array([models[int(o)].diameter_mm for o in units["obj_id"]]) if U else np.zeros(0)
+    return SplitErrors(split=split, scene_id=units["scene_id"].astype(np.int64), im_id=units["im_id"].astype(np.int64),
+                       obj_id=units["obj_id"].astype(np.int64), gt_id=units["gt_id"].astype(np.int64),
+                       diameter_mm=diam, image_width_px=units["width"].astype(np.float64), errors=errs,
+                       n_estimates_used=int(sum(len(v) for v in kept.values())))

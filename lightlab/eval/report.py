@@ -1,0 +1,187 @@
+"""Write the robustness report: JSON, CSV, Markdown tables and matplotlib (Agg) plots."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+
+CSV_COLUMNS = ("method", "level", "metric", "value", "ci_low", "ci_high", "n")
+PLOT_METRICS = ("add_0.1d", "ad_0.1d", "adds_0.1d", "prj_5", "ad_auc_10cm", "mssd_ar", "mspd_ar", "ar_mssd_mspd")
+
+
+def _fmt(v, pct: bool = True) -> str:
+    if v is None:
+        return "n/a"
+    return f"{100 * v:.1f}" if pct else f"{v:.2f}"
+
+
+def csv_text(report: dict) -> str:
+    """``method,level,metric,value,ci_low,ci_high,n``; recalls/ARs as fractions; empty = undefined."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_COLUMNS)
+    for m, md in report["methods"].items():
+        for lv, ld in md["levels"].items():
+            for name, e in ld["metrics"].items():
+                w.writerow([m, lv, name] + ["" if e[k] is None else repr(float(e[k])) for k in ("value", "ci_low", "ci_high")]
+                           + [e["n"]])
+    return buf.getvalue()
+
+
+def markdown(report: dict) -> str:
+    """Readable tables: per-level metrics with CIs, summaries, comparisons, covariates, objects."""
+    L = [r["level"] for r in report["levels"]]
+    st = report["settings"]
+    lines = ["# lightlab robustness report", "",
+             f"Dataset: `{report['dataset']}`; reference level **{report['reference_level']}**; "
+             f"baseline **{report['baseline']}**.",
+             f"Bootstrap: {st['n_boot']} scene resamples, seed {st['boot_seed']}, {st['ci']}. "
+             f"Units: {st['n_units']} target instances in {st['n_scenes']} scenes. Image size {st['image_size_px']} px.",
+             f"AUC convention: **{st['auc_convention']}** (t_max {st['auc_t_max_mm']:.0f} mm). "
+             f"VSD not computed: `ar_mssd_mspd` = (AR_MSSD + AR_MSPD)/2, not BOP AR. Recall values in %.", "",
+             "## Levels", "", "| level | split | lux | EV100 |", "|---|---|---|---|"]
+    for r in report["levels"]:
+        lines.append(f"| {r['level']} | {r['split']} | {r['lux'] if r['lux'] is not None else 'n/a'} | "
+                     f"{_fmt(r['ev100'], False)} |")
+    metrics = list(report["metrics"])
+    for m, md in report["methods"].items():
+        lines += ["", f"## {m}", "", "| metric | " + " | ".join(L) + " |", "|---" * (len(L) + 1) + "|"]
+        for name in metrics:
+            pct = report["metrics"][name]["kind"] != "median"
+            cells = []
+            for lv in L:
+                e = md["levels"].get(lv, {}).get("metrics", {}).get(name)
+                cells.append("-" if e is None else f"{_fmt(e['value'], pct)} [{_fmt(e['ci_low'], pct)}, {_fmt(e['ci_high'], pct)}]")
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        if md["summaries"]:
+            lines += ["", "| metric | mA | A_min (level) | mRR dark | mRR bright | AURC | rAURC | useful range (stops) | CE | relCE |",
+                      "|---|---|---|---|---|---|---|---|---|---|"]
+            for name, s in md["summaries"].items():
+                ur = s["useful_range"]["stops"]
+                lines.append(
+                    f"| {name} | {_fmt(s['mA']['value'])} | {_fmt(s['A_min']['value'])} ({s['argmin_level']}) | "
+                    f"{_fmt(s['mRR_dark']['value'])} | {_fmt(s['mRR_bright']['value'])} | {_fmt(s['aurc']['value'])} | "
+                    f"{_fmt(s['raurc']['value'])} | {'n/a' if ur is None else f'{ur:.2f}'} | "
+                    f"{_fmt(s.get('ce_vs_baseline'), False)} | {_fmt(s.get('relce_vs_baseline'), False)} |")
+    for m, comp in report["comparisons_vs_baseline"].items():
+        lines += ["", f"## {m} - {report['baseline']} (points, paired scene bootstrap; McNemar, Holm)", "",
+                  "| level | metric | diff | 95% CI | b | c | p | p_holm |", "|---|---|---|---|---|---|---|---|"]
+        for lv, per in comp.items():
+            for name, e in per.items():
+                if report["metrics"][name]["kind"] == "median":
+                    continue
+                mc = e.get("mcnemar")
+                tail = (f"{mc['b']} | {mc['c']} | {mc['p']:.3g} | {mc.get('p_holm', float('nan')):.3g}" if mc
+                        else "- | - | - | -")
+                lines.append(f"| {lv} | {name} | {_fmt(e['diff'])} | [{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}] | {tail} |")
+    lines += ["", "## Covariates per level (scene_light.json medians)", "",
+              "| level | achieved lux | clip_frac | dark_frac | DR captured (stops) |", "|---|---|---|---|---|"]
+    for lv in L:
+        c = report["covariates"][lv]
+        lines.append(f"| {lv} | {c['achieved_lux_median']} | {c['clip_frac_median']} | {c['dark_frac_median']} | "
+                     f"{c['dr_captured_stops_median']} |")
+    lines += ["", "## Per object", "", "| method | level | obj | add_0.1d | ad_0.1d | mssd_ar | mspd_ar |",
+              "|---|---|---|---|---|---|---|"]
+    for m, per in report["per_object"].items():
+        for lv, objs in per.items():
+            for obj, vals in objs.items():
+                lines.append(f"| {m} | {lv} | {obj} | " + " | ".join(_fmt(vals.get(k)) for k in
+                                                                     ("add_0.1d", "ad_0.1d", "mssd_ar", "mspd_ar")) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def plot_curves(report: dict, out_dir: Path) -> list[Path]:
+    """One PNG per metric: value vs EV100 with 95% CI bands, one line per method; the top
+    axis labels the levels in lux."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    levels = report["levels"]
+    if any(r["ev100"] is None for r in levels):
+        xs = list(range(len(levels)))
+        xlabel = "level"
+    else:
+        xs = [r["ev100"] for r in levels]
+        xlabel = "EV100 = log2(0.4 E / lux)"
+    paths = []
+    for name in PLOT_METRICS:
+        if name not in report["metrics"]:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for m, md in report["methods"].items():
+            pts = [(x, md["levels"][r["level"]]["metrics"][name]) for x, r in zip(xs, levels) if r["level"] in md["levels"]]
+            if not pts:
+                continue
+            x = [p[0] for p in pts]
+            y = [p[1]["value"] for p in pts]
+            lo = [p[1]["ci_low"] if p[1]["ci_low"] is not None else p[1]["value"] for p in pts]
+            hi = [p[1]["ci_high"] if p[1]["ci_high"] is not None else p[1]["value"] for p in pts]
+            ax.plot(x, y, marker="o", label=m)
+            ax.fill_between(x, lo, hi, alpha=0.2)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(f"{name} (fraction)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xticks(xs)
+        ax.set_xticklabels([f"{r['level']}\n{r['lux']:g} lx" if r["lux"] else r["level"] for r in levels])
+        ax.set_title(f"{name} vs light level (95% scene-bootstrap CI)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        p = out_dir / f"curve_{name}.png"
+        atomic_write_bytes(p, _png(fig))
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def plot_per_object(report: dict, out_dir: Path, metric: str = "ad_0.1d") -> Path | None:
+    """Grouped bars of one metric per object, one panel per method, bars per level."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    per = report["per_object"]
+    if not per or metric not in report["metrics"]:
+        return None
+    methods = list(per)
+    fig, axes = plt.subplots(1, len(methods), figsize=(4 + 3 * len(methods), 3.5), squeeze=False)
+    for ax, m in zip(axes[0], methods):
+        lvls = list(per[m])
+        objs = sorted({o for lv in lvls for o in per[m][lv]}, key=int)
+        width = 0.8 / max(1, len(lvls))
+        for i, lv in enumerate(lvls):
+            vals = [per[m][lv].get(o, {}).get(metric) or 0.0 for o in objs]
+            ax.bar(np.arange(len(objs)) + i * width, vals, width, label=lv)
+        ax.set_xticks(np.arange(len(objs)) + 0.4 - width / 2)
+        ax.set_xticklabels([f"obj {o}" for o in objs])
+        ax.set_ylim(0, 1.02)
+        ax.set_title(f"{m}: {metric}")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = out_dir / f"per_object_{metric}.png"
+    atomic_write_bytes(p, _png(fig))
+    plt.close(fig)
+    return p
+
+
+def write_outputs(report: dict, out_dir: str | Path, plots: bool = True) -> None:
+    """Write ``robustness.json``, ``robustness.csv``, ``report.md`` and the PNG plots."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out_dir / "robustness.json", report, pretty=True)
+    atomic_write_text(out_dir / "robustness.csv", csv_text(report))
+    atomic_write_text(out_dir / "report.md", markdown(report))
+    if plots:
+        plot_curves(report, out_dir)
+        plot_per_object(report, out_dir)

@@ -1,0 +1,177 @@
+"""Atomic file writes: write to a temporary name in the same folder, then rename.
+
+A crash or a kill at any moment leaves either the old file, no file, or the
+complete new file -- never a half-written file under the final name. Temporary
+files carry the suffix ``.lightlab-tmp`` so that a resumed run can sweep them.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+TMP_SUFFIX = ".lightlab-tmp"
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (fsync'd temp file + ``os.replace``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _json_default(obj: Any):
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def bop_json_dumps(content: Any) -> str:
+    """Serialise like bop_toolkit's ``inout.save_json``: sorted keys, one
+    top-level entry per line (dict keys or list items), compact inside."""
+    def dump(v):
+        return json.dumps(v, sort_keys=True, default=_json_default)
+
+    if isinstance(content, dict):
+        keys = sorted(content.keys(), key=lambda k: (not str(k).isdigit(), int(k) if str(k).isdigit() else 0, str(k)))
+        lines = [f"  {json.dumps(str(k))}: {dump(content[k])}" for k in keys]
+        return "{\n" + ",\n".join(lines) + "\n}\n"
+    if isinstance(content, list):
+        return "[\n" + ",\n".join("  " + dump(v) for v in content) + "\n]\n"
+    return dump(content) + "\n"
+
+
+def atomic_write_json(path: str | os.PathLike, content: Any, *, pretty: bool = False) -> Path:
+    """Write JSON atomically. ``pretty=False`` gives bop_toolkit's layout;
+    ``pretty=True`` an indented layout for human-facing records."""
+    if pretty:
+        text = json.dumps(content, indent=2, sort_keys=True, default=_json_default) + "\n"
+    else:
+        text = bop_json_dumps(content)
+    return atomic_write_text(path, text)
+
+
+def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
+    """Read JSON (``.json`` or ``.json.gz``); optionally convert digit keys to int
+    at the top level, as bop_toolkit's ``load_json(keys_to_int=True)`` does."""
+    path = Path(path)
+    if path.suffix == ".gz":
+        import gzip
+        with gzip.open(path, "rt", encoding="utf-8") as fh:
+            content = json.load(fh)
+    else:
+        with open(path, encoding="utf-8") as fh:
+            content = json.load(fh)
+    if keys_to_int and isinstance(content, dict):
+        content = {(int(k) if isinstance(k, str) and k.lstrip("-").isdigit() else k): v
+                   for k, v in content.items()}
+    return content
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """Encode a uint8 (H,W), (H,W,3) or uint16 (H,W) array as PNG bytes.
+
+    Deterministic: no timestamps or text chunks are written, so equal arrays give
+    equal bytes.
+    """
+    from PIL import Image
+
+    arr = np.ascontiguousarray(image)
+    if arr.dtype == np.uint16:
+        if arr.ndim != 2:
+            raise ValueError("uint16 PNGs must be single-channel (H, W)")
+        # Pillow maps a 2-D uint16 array to mode "I;16" by itself.
+        im = Image.fromarray(arr)
+    elif arr.dtype == np.uint8:
+        im = Image.fromarray(arr)
+    else:
+        raise ValueError(f"PNG needs uint8 or uint16, got {arr.dtype}")
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", compress_level=6)
+    return buf.getvalue()
+
+
+def atomic_write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write a uint8/uint16 array as PNG, atomically."""
+    return atomic_write_bytes(path, png_bytes(image))
+
+
+def read_png(path: str | os.PathLike) -> np.ndarray:
+    """Read a PNG into a numpy array (uint16 depth stays uint16)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        if im.mode in ("I;16", "I;16B", "I"):
+            return np.array(im, dtype=np.uint16) if im.mode != "I" else np.array(im).astype(np.uint16)
+        return np.array(im)
+
+
+def write_exr_float32(path: str | os.PathLike, rgb: np.ndarray) -> Path:
+    """Write a linear float32 (H, W, 3) image as a ZIP-compressed EXR, atomically.
+
+    float32 on purpose: float16 overflows at 65 504 cd/m^2 and the sun is ~1e9.
+    """
+    import tempfile
+    import OpenEXR
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arr = np.ascontiguousarray(rgb, dtype=np.float32)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".exr" + TMP_SUFFIX)
+    os.close(fd)
+    try:
+        with OpenEXR.File(header, {"RGB": arr}) as f:
+            f.write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_exr(path: str | os.PathLike) -> np.ndarray:
+    """Read an EXR's RGB channels as float32 (H, W, 3)."""
+    import OpenEXR
+
+    with OpenEXR.File(str(path)) as f:
+        ch = f.channels()
+        if "RGB" in ch:
+            return np.asarray(ch["RGB"].pixels, dtype=np.float32)
+        if "RGBA" in ch:
+            return np.asarray(ch["RGBA"].pixels, dtype=np.float32)[..., :3]
+        parts = [np.asarray(ch[c].pixels, dtype=np.float32) for c in ("R", "G", "B")]
+        return np.stack(parts, axis=-1)
+
+
+def sweep_temp_files(root: str | os.PathLike) -> int:
+    """Delete leftover temporary files under ``root`` (from a killed run)."""
+    n = 0
+    for p in Path(root).rglob(f"*{TMP_SUFFIX}"):
+        try:
+            p.unlink()
+            n += 1
+        except OSError:
+            pass
+    return n

@@ -1,0 +1,79 @@
+"""``lightlab train``, ``lightlab predict`` and ``lightlab study``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+
+def register(subparsers) -> None:
+    """Add the models' sub-commands; each handler is stored as ``func``."""
+    p = subparsers.add_parser("train", help="train a pose model (rgb: Gen6D-shaped; rgbd: PVN-Lite) on a lightlab dataset")
+    p.add_argument("--dataset", required=True, help="BOP dataset folder")
+    p.add_argument("--model", required=True, choices=["rgb", "rgbd"])
+    p.add_argument("--attention", default="none", choices=["none", "eca", "simam"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint file to write")
+    p.add_argument("--width", default="S", choices=["XS", "S", "M"])
+    p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--split", default="train_L3", help="training split (regime (i): nominal light only)")
+    p.set_defaults(func=cmd_train)
+
+    p = subparsers.add_parser("predict", help="write a BOP19 results CSV for one split")
+    p.add_argument("--checkpoint", required=True)
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--split", default="test_L3")
+    p.add_argument("--out", required=True, metavar="CSV", help="e.g. ecaS_lightlab-test-L3.csv")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.set_defaults(func=cmd_predict)
+
+    p = subparsers.add_parser("study", help="baseline vs ECA vs SimAM across light levels (resumable)")
+    p.add_argument("recipe", metavar="STUDY_YAML")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=cmd_study)
+
+
+def _log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from lightlab.models.train import TrainConfig, save_checkpoint, train
+
+    cfg = TrainConfig(args.dataset, args.model, args.attention, args.seed, args.width, args.steps, args.batch,
+                      args.lr, args.split, args.device, args.threads)
+    t0 = time.perf_counter()
+    every = max(1, args.steps // 20)
+
+    def progress(step, loss):
+        if (step + 1) % every == 0 or step == 0:
+            el = time.perf_counter() - t0
+            _log(f"step {step + 1}/{args.steps}  loss {loss:.4f}  {el:.1f} s  "
+                 f"(eta {el / (step + 1) * (args.steps - step - 1):.0f} s)")
+
+    ck = train(cfg, progress)
+    save_checkpoint(ck, args.out)
+    _log(f"checkpoint {args.out}: {ck['train_time_s']:.1f} s training, final loss {ck['losses'][-1]:.4f}")
+    return 0
+
+
+def cmd_predict(args: argparse.Namespace) -> int:
+    from lightlab.models.train import predict
+
+    s = predict(args.checkpoint, args.dataset, args.split, args.out, threads=args.threads, device=args.device)
+    _log(f"{args.out}: {s['n_estimates']} estimates for {s['n_targets']} targets of {args.split}")
+    return 0
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from lightlab.models.study import run_study
+
+    res = run_study(args.recipe, args.out, log=_log)
+    _log(f"report: {args.out}/study_report.md ({res['wall_s']:.0f} s)")
+    return 0

@@ -1,0 +1,428 @@
+"""``lightlab study``: baseline vs ECA vs SimAM over the light levels, resumable.
+
+Steps: validate the study YAML -> render (or reuse) the dataset -> train every
+(variant, seed) unit (checkpoint + done marker; a killed study resumes) -> predict every
+test level -> ``evaluate`` once per (family, seed) with the family's ``none`` variant of the
+same seed as baseline (scene bootstrap, paired) -> aggregate over seeds (mean with a
+t-interval; per-seed paired differences vs baseline with a t-interval) -> cost table measured
+in this run -> ``study.json``, ``study_report.md``, ``study_curves.png``.
+
+Seeds are aggregated with a t-interval over seeds, not with the hierarchical (seed, scene)
+bootstrap: the evaluator's per-target values are not exposed. Per-seed scene-bootstrap CIs are
+kept in study.json.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from lightlab.errors import LightlabError, Problem, RecipeError
+from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
+
+DATASET_NAME = "lightlab"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class DatasetSpec(_Strict):
+    recipe: str | None = Field(None, description="render recipe, path relative to the study file")
+    dir: str | None = Field(None, description="an existing BOP dataset folder (relative to the study file)")
+    overrides: dict = Field(default_factory=dict, description="dotted-key overrides passed to render_recipe")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.recipe is None) == (self.dir is None):
+            raise ValueError("give exactly one of 'recipe' or 'dir'")
+        return self
+
+
+class VariantSpec(_Strict):
+    family: Literal["rgb", "rgbd"]
+    attention: Literal["none", "eca", "simam"]
+
+
+class TrainingSpec(_Strict):
+    width: Literal["XS", "S", "M"] = "S"
+    steps: int = Field(200, ge=1)
+    batch: int = Field(8, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    threads: int = Field(2, ge=1)
+    split: str = "train_L3"
+    placement: Literal["post", "pre-bn"] = "post"
+    det_px: int = Field(128, ge=32)
+    img_px: int = Field(128, ge=32)
+    n_points: int = Field(512, ge=16)
+    n_sel_refs: int = Field(32, ge=2)
+    n_det_refs: int = Field(16, ge=1)
+
+
+class EvalSpec(_Strict):
+    n_boot: int = Field(2000, ge=100)
+    boot_seed: int = 0
+    primary_metric: str = "add_0.1d"
+
+
+class CostSpec(_Strict):
+    runs: int = Field(50, ge=50, description="timed runs per stage (>= 50)")
+
+
+class StudySpec(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9]+$")
+    dataset: DatasetSpec
+    variants: list[VariantSpec] = Field(min_length=1)
+    seeds: list[int] = Field(min_length=1)
+    training: TrainingSpec = Field(default_factory=TrainingSpec)
+    eval: EvalSpec = Field(default_factory=EvalSpec)
+    cost: CostSpec = Field(default_factory=CostSpec)
+
+    @model_validator(mode="after")
+    def _check(self):
+        keys = [(v.family, v.attention) for v in self.variants]
+        if len(set(keys)) != len(keys):
+            raise ValueError("variants must be unique (family, attention) pairs")
+        for fam in {v.family for v in self.variants}:
+            if (fam, "none") not in keys:
+                raise ValueError(f"family {fam!r} needs its 'none' variant: it is the baseline")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError("seeds must be unique")
+        return self
+
+
+def _loc(loc) -> str:
+    out = ""
+    for p in loc:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "(top level)"
+
+
+def load_study(path: str | Path) -> StudySpec:
+    """Parse and validate a study YAML; every problem names the file and its YAML path."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecipeError("study file not found", file=str(path), expected="a YAML file", found="no such file")
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise RecipeError("not valid YAML", file=str(path), expected="YAML", found=str(exc)) from exc
+    if not isinstance(raw, dict):
+        raise RecipeError("study must be a mapping", file=str(path), expected="a YAML mapping",
+                          found=type(raw).__name__)
+    try:
+        spec = StudySpec.model_validate(raw)
+    except ValidationError as exc:
+        probs = [Problem(e["msg"], file=str(path), where=_loc(e["loc"]),
+                         found=repr(e.get("input"))[:120] if e["type"] != "missing" else "nothing")
+                 for e in exc.errors()]
+        raise RecipeError(probs) from None
+    base = path.parent
+    ref = spec.dataset.recipe or spec.dataset.dir
+    target = (base / ref)
+    if not target.exists():
+        raise RecipeError("dataset path does not exist", file=str(path),
+                          where="dataset.recipe" if spec.dataset.recipe else "dataset.dir",
+                          expected="a path relative to the study file", found=str(target))
+    return spec
+
+
+def method_name(family: str, attention: str, seed: int) -> str:
+    """BOP METHOD name: no '_' (e.g. ``rgbecas0``)."""
+    return f"{family}{attention}s{seed}"
+
+
+def t_interval(x: np.ndarray, conf: float = 0.95) -> tuple[float, float, float]:
+    """Mean and two-sided t-interval; the interval is NaN for fewer than 2 values."""
+    from scipy import stats
+
+    x = np.asarray(x, float)
+    m = float(np.mean(x))
+    if len(x) < 2:
+        return m, math.nan, math.nan
+    half = float(stats.t.ppf(0.5 + conf / 2, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x)))
+    return m, m - half, m + half
+
+
+def _fmt(v: float, pts: bool = True) -> str:
+    if v is None or not np.isfinite(v):
+        return "n/a"
+    return f"{100 * v:+.1f}" if pts else f"{100 * v:.1f}"
+
+
+def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
+    """Run (or resume) a study; returns the ``study.json`` content."""
+    import torch
+
+    from lightlab.bop.reader import BopDataset
+    from lightlab.models.train import TrainConfig, predict, save_checkpoint, train
+
+    study_path = Path(study_path)
+    spec = load_study(study_path)
+    out = Path(out_dir)
+    (out / "units").mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+
+    # 1. dataset
+    if spec.dataset.dir:
+        ds_dir = (study_path.parent / spec.dataset.dir).resolve()
+    else:
+        ds_dir = out / "dataset"
+        marker = out / "dataset.done.json"
+        if not marker.is_file():
+            from lightlab.pipeline.run import render_recipe
+
+            log(f"rendering dataset from {spec.dataset.recipe} -> {ds_dir}")
+            t0 = time.perf_counter()
+            render_recipe(str(study_path.parent / spec.dataset.recipe), str(ds_dir), spec.dataset.overrides or None)
+            atomic_write_json(marker, {"recipe": spec.dataset.recipe, "render_s": time.perf_counter() - t0}, pretty=True)
+        else:
+            log(f"reusing rendered dataset {ds_dir}")
+    ds = BopDataset(ds_dir)
+    test_splits = sorted(s for s in ds.splits() if s.startswith("test_"))
+    if not test_splits:
+        raise LightlabError("dataset has no test_* splits", file=str(ds_dir), expected="test_L1 .. test_L5",
+                            found=", ".join(ds.splits()))
+    levels = [s.split("_", 1)[1] for s in test_splits]
+
+    # 2. train + predict, resumable per unit
+    tr = spec.training
+    units = {}
+    for v in spec.variants:
+        for seed in spec.seeds:
+            name = method_name(v.family, v.attention, seed)
+            udir = out / "units" / name
+            done = udir / "done.json"
+            ckpt_path = udir / "model.pt"
+            if done.is_file() and ckpt_path.is_file():
+                log(f"[{name}] trained (resumed)")
+                rec = read_json(done)
+            else:
+                cfg = TrainConfig(str(ds_dir), v.family, v.attention, seed, tr.width, tr.steps, tr.batch, tr.lr,
+                                  tr.split, "cpu", tr.threads, tr.placement, tr.det_px, 64, 32, tr.n_sel_refs,
+                                  tr.n_det_refs, tr.img_px, tr.n_points)
+                log(f"[{name}] training {tr.steps} steps x {tr.batch}")
+                ck = train(cfg, progress=lambda s, l, n=name: log(f"[{n}] step {s + 1}/{tr.steps} loss {l:.4f}")
+                           if (s + 1) % max(1, tr.steps // 5) == 0 else None)
+                save_checkpoint(ck, ckpt_path)
+                rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
+                       "loss_last10": float(np.mean(ck["losses"][-10:])), "versions": ck["versions"]}
+                atomic_write_json(done, rec, pretty=True)
+            files, gates = [], {}
+            for sp, lv in zip(test_splits, levels):
+                csv = out / "results" / f"{name}_{DATASET_NAME}-test-{lv}.csv"
+                gj = Path(str(csv) + ".gates.json")
+                if not (csv.is_file() and gj.is_file()):
+                    predict(ckpt_path, ds_dir, sp, csv, threads=tr.threads)
+                files.append(str(csv))
+                gates[lv] = read_json(gj)["gates"]
+            units[name] = {"family": v.family, "attention": v.attention, "seed": seed, "files": files,
+                           "gates": gates, **rec}
+    log("training and prediction done")
+
+    # 3. evaluate per (family, seed), baseline = that family's 'none' of the seed
+    from lightlab.eval.api import evaluate
+
+    pm = spec.eval.primary_metric
+    evals = {}
+    for fam in sorted({v.family for v in spec.variants}):
+        for seed in spec.seeds:
+            names = [method_name(v.family, v.attention, seed) for v in spec.variants if v.family == fam]
+            files = [f for n in names for f in units[n]["files"]]
+            edir = out / "eval" / f"{fam}-s{seed}"
+            evals[(fam, seed)] = evaluate(str(ds_dir), files, str(edir), baseline=method_name(fam, "none", seed),
+                                          n_boot=spec.eval.n_boot, boot_seed=spec.eval.boot_seed)
+    some = next(iter(evals.values()))
+    if pm not in some["metrics"]:
+        raise RecipeError("unknown primary metric", file=str(study_path), where="eval.primary_metric",
+                          expected=", ".join(some["metrics"]), found=pm)
+    level_ids = [r["level"] for r in some["levels"]]
+    ref_level = some["reference_level"]
+
+    # 4. aggregate over seeds
+    agg = {}
+    for v in spec.variants:
+        key = f"{v.family}-{v.attention}"
+        per_level = {}
+        for lv in level_ids:
+            vals, diffs, seed_rows = [], [], []
+            for seed in spec.seeds:
+                ev = evals[(v.family, seed)]
+                m = method_name(v.family, v.attention, seed)
+                met = ev["methods"][m]["levels"][lv]["metrics"][pm]
+                vals.append(met["value"])
+                row = {"seed": seed, "value": met["value"], "ci_low": met["ci_low"], "ci_high": met["ci_high"]}
+                if v.attention != "none":
+                    c = ev["comparisons_vs_baseline"][m][lv][pm]
+                    diffs.append(c["diff"])
+                    row["diff_vs_baseline"] = c
+                seed_rows.append(row)
+            mean, lo, hi = t_interval(np.array(vals, float))
+            ent = {"mean": mean, "t_low": lo, "t_high": hi, "per_seed": seed_rows}
+            if diffs:
+                dm, dlo, dhi = t_interval(np.array(diffs, float))
+                ent["diff_vs_baseline"] = {"mean": dm, "t_low": dlo, "t_high": dhi, "per_seed": diffs}
+            per_level[lv] = ent
+        # headline drops L_ref -> darkest / brightest, per seed, then a t-interval
+        drops = {}
+        for end in (level_ids[0], level_ids[-1]):
+            d = [per_level[end]["per_seed"][i]["value"] - per_level[ref_level]["per_seed"][i]["value"]
+                 for i in range(len(spec.seeds))]
+            m_, l_, h_ = t_interval(np.array(d, float))
+            drops[f"{ref_level}->{end}"] = {"mean": m_, "t_low": l_, "t_high": h_}
+        agg[key] = {"family": v.family, "attention": v.attention, "levels": per_level, "drops": drops}
+
+    # 5. cost table, measured here with one counter and one timer
+    H, W = _frame_hw(ds, test_splits[0])
+    from lightlab.models.cost import measure_variants
+
+    costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
+                             threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
+                             n_objects=len(ds.models_info("eval")))
+    for v in spec.variants:
+        tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] for s in spec.seeds]
+        costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(tt))
+
+    result = {"study": spec.model_dump(), "dataset": str(ds_dir), "levels": some["levels"], "reference_level": ref_level,
+              "primary_metric": pm, "aggregate": agg, "costs": costs,
+              "units": {k: {kk: vv for kk, vv in u.items() if kk != "files"} for k, u in units.items()},
+              "eval_dirs": {f"{f}-s{s}": str(out / "eval" / f"{f}-s{s}") for f, s in evals},
+              "seed_aggregation": "mean over seeds with t-interval; paired per-seed differences vs the family's "
+                                  "'none' variant with t-interval (not the hierarchical bootstrap)",
+              "torch": torch.__version__, "wall_s": time.perf_counter() - t_start}
+    atomic_write_json(out / "study.json", result, pretty=True)
+    _plot(result, out / "study_curves.png")
+    atomic_write_text(out / "study_report.md", render_report(result))
+    log(f"study written to {out}")
+    return result
+
+
+def _frame_hw(ds, split: str) -> tuple[int, int]:
+    from lightlab.io.atomic import read_png
+
+    sid = ds.scene_ids(split)[0]
+    im = sorted(ds.scene_camera(split, sid))[0]
+    a = read_png(ds.image_path(split, sid, im, "rgb"))
+    return int(a.shape[0]), int(a.shape[1])
+
+
+def _plot(res: dict, path: Path) -> None:
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fams = sorted({a["family"] for a in res["aggregate"].values()})
+    lv = [r["level"] for r in res["levels"]]
+    ev = [r.get("ev100") for r in res["levels"]]
+    x = ev if all(e is not None for e in ev) else list(range(len(lv)))
+    fig, axes = plt.subplots(1, len(fams), figsize=(5 * len(fams), 3.6), squeeze=False)
+    for ax, fam in zip(axes[0], fams):
+        for key, a in res["aggregate"].items():
+            if a["family"] != fam:
+                continue
+            m = np.array([a["levels"][l]["mean"] for l in lv], float)
+            lo = np.array([a["levels"][l]["t_low"] for l in lv], float)
+            hi = np.array([a["levels"][l]["t_high"] for l in lv], float)
+            ax.plot(x, 100 * m, marker="o", label=a["attention"])
+            if np.all(np.isfinite(lo)):
+                ax.fill_between(x, 100 * lo, 100 * hi, alpha=0.2)
+        ax.set_xticks(x, [f"{l}" for l in lv])
+        ax.set_xlabel("light level (EV100 spacing)" if x is ev else "light level")
+        ax.set_ylabel(f"{res['primary_metric']} (%)")
+        ax.set_title(f"{fam}: mean over seeds, 95% t-CI")
+        ax.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def render_report(res: dict) -> str:
+    pm = res["primary_metric"]
+    lv = [r["level"] for r in res["levels"]]
+    seeds = res["study"]["seeds"]
+    L = [f"# Study {res['study']['name']}: attention vs light level", "",
+         f"Dataset: `{res['dataset']}`. Primary metric: **{pm}** (BOP diameter), in points (%). "
+         f"Seeds: {seeds} ({len(seeds)} per variant, paired: identical data order, augmentation and shared "
+         f"initial weights). Training: {res['study']['training']['steps']} steps x batch "
+         f"{res['study']['training']['batch']}, width {res['study']['training']['width']}, nominal light only "
+         f"({res['study']['training']['split']}). Reference level: {res['reference_level']}.", "",
+         "CIs: mean over seeds with a 95% t-interval (n/a with one seed). Per-seed scene-bootstrap CIs and "
+         "McNemar tests are in `study.json` and the evaluator folders.", "",
+         "## Robustness curves", "", "![curves](study_curves.png)", "",
+         "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+    for key, a in res["aggregate"].items():
+        cells = []
+        for l in lv:
+            e = a["levels"][l]
+            ci = "" if not np.isfinite(e["t_low"]) else f" [{_fmt(e['t_low'], False)}, {_fmt(e['t_high'], False)}]"
+            cells.append(f"{_fmt(e['mean'], False)}{ci}")
+        L.append(f"| {key} | " + " | ".join(cells) + " |")
+    L += ["", "## Paired differences vs the family's baseline (points, mean of per-seed differences, 95% t-CI)", "",
+          "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+    verdicts = []
+    for key, a in res["aggregate"].items():
+        if a["attention"] == "none":
+            continue
+        cells, helped, hurt = [], [], []
+        for l in lv:
+            d = a["levels"][l]["diff_vs_baseline"]
+            ci = "" if not np.isfinite(d["t_low"]) else f" [{_fmt(d['t_low'])}, {_fmt(d['t_high'])}]"
+            cells.append(f"{_fmt(d['mean'])}{ci}")
+            if np.isfinite(d["t_low"]) and d["t_low"] > 0:
+                helped.append(l)
+            if np.isfinite(d["t_high"]) and d["t_high"] < 0:
+                hurt.append(l)
+        L.append(f"| {key} | " + " | ".join(cells) + " |")
+        if len(seeds) < 2:
+            verdicts.append(f"- **{key}**: one seed only, so no seed-level CI: no claim is made.")
+        elif not helped and not hurt:
+            verdicts.append(f"- **{key}**: no level where the 95% CI of the paired difference excludes 0: "
+                            f"**it did not measurably help or hurt** with {len(seeds)} seeds.")
+        else:
+            parts = []
+            if helped:
+                parts.append(f"helped at {', '.join(helped)}")
+            if hurt:
+                parts.append(f"hurt at {', '.join(hurt)}")
+            verdicts.append(f"- **{key}**: {' and '.join(parts)} (95% t-CI over {len(seeds)} seeds excludes 0); "
+                            f"no difference resolvable at the other levels. Uncorrected for multiple levels.")
+    L += ["", "## Verdict", ""] + verdicts
+    L += ["", "Drops from the reference level (points, mean over seeds, 95% t-CI):", ""]
+    for key, a in res["aggregate"].items():
+        s = "; ".join(f"{k}: {_fmt(v['mean'])}" + ("" if not np.isfinite(v["t_low"]) else
+                      f" [{_fmt(v['t_low'])}, {_fmt(v['t_high'])}]") for k, v in a["drops"].items())
+        L.append(f"- {key}: {s}")
+    L += ["", "## Cost (measured in this run)", "",
+          f"Batch 1, {res['costs'][next(iter(res['costs']))]['threads']} threads, median of "
+          f"{res['costs'][next(iter(res['costs']))]['runs']} warm runs per stage; MACs count conv/linear "
+          "(+ attention elementwise FLOPs separately).", "",
+          "| variant | params | MACs (M) | attn FLOPs (M) | latency per stage (ms) | total (ms) | train time (s, mean) |",
+          "|---|---|---|---|---|---|---|"]
+    for key, c in res["costs"].items():
+        st = ", ".join(f"{k} {v['latency_ms']:.2f}" for k, v in c["stages"].items())
+        L.append(f"| {key} | {c['params']} | {c['macs_total'] / 1e6:.1f} | {c['attn_flops_total'] / 1e6:.2f} | {st} | "
+                 f"{c['latency_ms_total']:.2f} | {c['train_time_s_mean']:.1f} |")
+    L += ["", "## Attention gates per level (mean over seeds and modules)", ""]
+    for key, a in res["aggregate"].items():
+        if a["attention"] == "none":
+            continue
+        units = [u for u in res["units"].values() if f"{u['family']}-{u['attention']}" == key]
+        row = []
+        for l in lv:
+            g = [m["mean"] for u in units for m in u["gates"].get(l, [])]
+            row.append(f"{l} {np.mean(g):.3f}" if g else f"{l} n/a")
+        L.append(f"- {key}: " + ", ".join(row))
+    L += ["", "## Scope", "",
+          "These numbers are on lightlab renders with CPU-sized models trained from scratch "
+          "(no Gen6D refiner; see `lightlab/models/rgb.py`). They do not reproduce the papers' figures.", ""]
+    return "\n".join(L)

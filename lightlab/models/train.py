@@ -1,0 +1,419 @@
+"""Training and prediction for the RGB (Gen6D-shaped) and RGB-D (PVN-Lite) families.
+
+Determinism: ``torch.manual_seed(seed)``, ``torch.use_deterministic_algorithms(True)`` and a
+fixed thread count; the data order and the augmentation stream come from one
+``numpy.random.default_rng(seed)`` that never depends on the model, so every attention variant
+sees the identical batches for a seed (same seed + threads -> identical weights).
+
+Training regime (i): the nominal-light split only (default ``train_L3``). Augmentation:
+scale/shift (and for RGB rotation) jitter of the frame and crops, and colour gains with
+luminance-weighted mean 1 (the light level distribution is unchanged).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import platform
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from lightlab.bop.reader import BopDataset
+from lightlab.errors import DatasetError, LightlabError
+from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from lightlab.models.attention import ATTENTION_KINDS, gate_stats
+from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
+                                  frame_spec, load_frames, load_objects, sample_crop, visib_mask)
+from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z
+from lightlab.models.rgb import (RGBPoseModel, build_references, detector_loss, detector_targets,
+                                 estimate_rgb, selector_loss)
+from lightlab.models.rgbd import PVNLite, backproject, pvn_loss, vote_pose
+
+FAMILIES = ("rgb", "rgbd")
+
+
+@dataclass
+class TrainConfig:
+    dataset: str
+    family: str = "rgb"
+    attention: str = "none"
+    seed: int = 0
+    width: str = "S"
+    steps: int = 200
+    batch: int = 8
+    lr: float = 1e-3
+    split: str = "train_L3"
+    device: str = "cpu"
+    threads: int = 2
+    placement: str = "post"
+    det_px: int = 128
+    sel_px: int = 64
+    ref_det_px: int = 32
+    n_sel_refs: int = 32
+    n_det_refs: int = 16
+    img_px: int = 128
+    n_points: int = 512
+
+    def validate(self) -> None:
+        if self.family not in FAMILIES:
+            raise LightlabError("unknown model family", where="--model", expected=" | ".join(FAMILIES), found=self.family)
+        if self.attention not in ATTENTION_KINDS:
+            raise LightlabError("unknown attention", where="--attention", expected=" | ".join(ATTENTION_KINDS), found=self.attention)
+        if self.width not in ("XS", "S", "M"):
+            raise LightlabError("unknown width", where="--width", expected="XS | S | M", found=self.width)
+        if self.steps < 1 or self.batch < 1:
+            raise LightlabError("steps and batch must be >= 1", where="--steps/--batch", expected=">= 1",
+                                found=f"{self.steps}/{self.batch}")
+
+
+def setup_determinism(seed: int, threads: int) -> None:
+    torch.manual_seed(int(seed))
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(int(threads))
+
+
+def versions() -> dict:
+    return {"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
+            "threads": torch.get_num_threads()}
+
+
+def resolve_train_split(ds: BopDataset, split: str) -> str:
+    splits = ds.splits()
+    if split in splits:
+        return split
+    if split == "train_L3" and "train" in splits:
+        return "train"
+    raise DatasetError("training split not found", file=str(ds.root), expected=split, found=", ".join(splits))
+
+
+def build_model(cfg: TrainConfig, n_objects: int) -> torch.nn.Module:
+    if cfg.family == "rgb":
+        return RGBPoseModel(cfg.width, cfg.attention, cfg.placement, cfg.det_px, cfg.ref_det_px, cfg.sel_px)
+    return PVNLite(n_objects, cfg.width, cfg.attention, cfg.placement, img_px=cfg.img_px, n_points=cfg.n_points)
+
+
+# ---------------------------------------------------------------------------- RGB batches
+def _centre_px(f: Frame, g: dict, obj: ObjectInfo) -> tuple[np.ndarray, np.ndarray, float]:
+    c_cam = g["R"] @ obj.centre_mm + g["t"]
+    return (f.K @ c_cam)[:2] / c_cam[2], c_cam, apparent_size_px(f.K, c_cam, obj.diameter_mm)
+
+
+def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, ObjectInfo],
+              items_by_obj: dict[int, list], rng: np.random.Generator, batch: int) -> dict:
+    """One training batch for a single object (drawn from ``rng``)."""
+    oids = sorted(items_by_obj)
+    oid = oids[int(rng.integers(len(oids)))]
+    obj, refs = objects[oid], model.refs[oid]
+    items = items_by_obj[oid]
+    q_imgs, crops, centres, scales, vcos, nearest, angles = [], [], [], [], [], [], []
+    for _ in range(batch):
+        fi, g = items[int(rng.integers(len(items)))]
+        f = frames[fi]
+        img = f.rgb() * colour_gains(rng)[None, None, :]
+        H, W = img.shape[:2]
+        p, c_cam, size = _centre_px(f, g, obj)
+        spec = frame_spec(H, W, model.det_px, rng, scale_log2=0.25, shift_frac=0.1, rot_deg=22.5)
+        q_imgs.append(sample_crop(img, spec))
+        centres.append(spec.to_crop(p)[0])
+        scales.append(math.log2(size * spec.scale() / (OBJ_SPAN * model.ref_det_px)))
+        a = float(np.deg2rad(rng.uniform(-45, 45)))
+        jit = rng.normal(0, 0.05, 2) * size
+        cspec = CropSpec((float(p[0] + jit[0]), float(p[1] + jit[1])),
+                         size / OBJ_SPAN * 2.0 ** rng.uniform(-0.15, 0.15), (model.sel_px, model.sel_px), a)
+        crops.append(sample_crop(img, cspec))
+        qdir = -(g["R"].T @ g["t"]) / np.linalg.norm(g["t"])
+        cosv = refs["dirs"] @ qdir
+        r = int(np.argmax(cosv))
+        R_crop = rot_z(-a) @ look_at_rotation(c_cam) @ g["R"]
+        vcos.append(cosv)
+        nearest.append(r)
+        angles.append(inplane_angle(R_crop, refs["R_la"][r]))
+    return {"obj_id": oid, "q": torch.stack(q_imgs), "crops": torch.stack(crops),
+            "centres": np.array(centres), "log2_scales": np.array(scales),
+            "view_cos": torch.tensor(np.array(vcos), dtype=torch.float32),
+            "nearest": torch.tensor(nearest), "angle": torch.tensor(angles, dtype=torch.float32)}
+
+
+def rgb_step_loss(model: RGBPoseModel, b: dict) -> torch.Tensor:
+    rec = model.refs[b["obj_id"]]
+    kernels, sel_maps = model.encode_refs(b["obj_id"])
+    det = model.detect(b["q"], kernels)
+    h, w = det["score"].shape[1:]
+    l_det = detector_loss(det, detector_targets(b["centres"], b["log2_scales"], h, w))
+    sel = model.select(b["crops"], sel_maps, torch.from_numpy(rec["dirs"]).float())
+    return l_det + selector_loss(sel, b["view_cos"], b["nearest"], b["angle"])
+
+
+# ---------------------------------------------------------------------------- RGB-D batches
+class InstanceMaps:
+    """Per-frame instance map (0 = background, g + 1 = GT index g) from the visible masks."""
+
+    def __init__(self, ds: BopDataset):
+        self.ds, self.cache = ds, {}
+
+    def get(self, f: Frame) -> np.ndarray:
+        key = (f.split, f.scene_id, f.im_id)
+        if key not in self.cache:
+            H, W = f.rgb().shape[:2]
+            m = np.zeros((H, W), np.float32)
+            for g in f.gts:
+                try:
+                    m[visib_mask(self.ds, f, g["gt_id"])] = g["gt_id"] + 1
+                except (OSError, DatasetError):
+                    pass
+            self.cache[key] = m
+        return self.cache[key]
+
+
+def rgbd_inputs(model: PVNLite, f: Frame, spec: CropSpec, img: np.ndarray, rng: np.random.Generator,
+                norm_mm: float, inst: np.ndarray | None = None) -> dict:
+    """Resized RGB, N sampled valid-depth points (normalised xyz + rgb) and their pixels."""
+    rgb = sample_crop(img, spec)
+    depth = sample_crop(f.depth_mm(), spec, mode="nearest")[0].numpy()
+    h, w = depth.shape
+    valid = np.flatnonzero(depth.ravel() > 0)
+    if len(valid) == 0:
+        raise DatasetError("image has no valid depth", file=f.depth_path, expected="depth > 0", found="all zero")
+    N = model.n_points
+    lab = None
+    if inst is not None:
+        lab_map = sample_crop(inst, spec, mode="nearest")[0].numpy().astype(np.int64).ravel()
+        fg, bg = valid[lab_map[valid] > 0], valid[lab_map[valid] == 0]
+        nf = min(N // 2, len(fg)) if len(fg) else 0
+        pick = [rng.choice(fg, nf, replace=len(fg) < nf)] if nf else []
+        rest = bg if len(bg) else valid
+        pick.append(rng.choice(rest, N - nf, replace=len(rest) < N - nf))
+        idx = np.concatenate(pick)
+        lab = lab_map[idx]
+    else:
+        idx = rng.choice(valid, N, replace=len(valid) < N)
+    uv = np.stack([idx % w, idx // w], 1).astype(np.float64)
+    Kc = spec.K_crop(f.K)
+    xyz = backproject(Kc, uv, depth.ravel()[idx])
+    med = np.median(xyz, 0)
+    col = rgb.permute(1, 2, 0).numpy().reshape(-1, 3)[idx]
+    pts = np.concatenate([(xyz - med) / norm_mm, col], 1)
+    uvn = (2 * uv + 1) / np.array([w, h]) - 1
+    return {"rgb": rgb, "pts": torch.tensor(pts, dtype=torch.float32), "uvn": torch.tensor(uvn, dtype=torch.float32),
+            "xyz": xyz, "med": med, "inst": lab}
+
+
+def rgbd_batch(model: PVNLite, frames: list[Frame], objects: dict[int, ObjectInfo], cls_of: dict[int, int],
+               maps: InstanceMaps, rng: np.random.Generator, batch: int, norm_mm: float, usable: list[int]) -> dict:
+    rgbs, pts, uvns, labels, kps, ctrs = [], [], [], [], [], []
+    for _ in range(batch):
+        f = frames[usable[int(rng.integers(len(usable)))]]
+        img = f.rgb() * colour_gains(rng)[None, None, :]
+        H, W = img.shape[:2]
+        spec = frame_spec(H, W, model.img_px, rng, scale_log2=0.25, shift_frac=0.1, rot_deg=0.0)
+        d = rgbd_inputs(model, f, spec, img, rng, norm_mm, maps.get(f))
+        inst = d["inst"]
+        lab = np.zeros(len(inst), np.int64)
+        kp_off = np.zeros((len(inst), model.n_kp, 3), np.float32)
+        ct_off = np.zeros((len(inst), 3), np.float32)
+        for g in f.gts:
+            sel = inst == g["gt_id"] + 1
+            if not sel.any() or g["obj_id"] not in cls_of:
+                continue
+            obj = objects[g["obj_id"]]
+            lab[sel] = cls_of[g["obj_id"]]
+            kp_cam = obj.keypoints_mm @ g["R"].T + g["t"]
+            c_cam = g["R"] @ obj.centre_mm + g["t"]
+            kp_off[sel] = (d["xyz"][sel][:, None, :] - kp_cam[None]) / norm_mm
+            ct_off[sel] = (d["xyz"][sel] - c_cam) / norm_mm
+        rgbs.append(d["rgb"]); pts.append(d["pts"]); uvns.append(d["uvn"])
+        labels.append(torch.from_numpy(lab)); kps.append(torch.from_numpy(kp_off)); ctrs.append(torch.from_numpy(ct_off))
+    return {"rgb": torch.stack(rgbs), "pts": torch.stack(pts), "uvn": torch.stack(uvns),
+            "labels": torch.stack(labels), "kp": torch.stack(kps), "ctr": torch.stack(ctrs)}
+
+
+# ---------------------------------------------------------------------------- training
+def _obj_meta(objects: dict[int, ObjectInfo]) -> dict:
+    return {int(k): {"diameter_mm": o.diameter_mm, "centre_mm": o.centre_mm.tolist(),
+                     "keypoints_mm": o.keypoints_mm.tolist()} for k, o in objects.items()}
+
+
+def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None) -> dict:
+    """Train one (family, attention, seed) unit; returns the checkpoint dict (not saved)."""
+    cfg.validate()
+    setup_determinism(cfg.seed, cfg.threads)
+    ds = BopDataset(cfg.dataset)
+    split = resolve_train_split(ds, cfg.split)
+    frames = load_frames(ds, split)
+    objects = load_objects(ds)
+    rng = np.random.default_rng(cfg.seed)
+    model = build_model(cfg, len(objects))
+    cls_of = {oid: i + 1 for i, oid in enumerate(sorted(objects))}
+    norm_mm = max(o.diameter_mm for o in objects.values())
+    if cfg.family == "rgb":
+        model.refs = build_references(frames, objects, cfg.n_sel_refs, cfg.n_det_refs, cfg.sel_px)
+        items = {}
+        for fi, f in enumerate(frames):
+            for g in f.gts:
+                if g["obj_id"] in model.refs and g["visib_fract"] >= 0.3:
+                    items.setdefault(g["obj_id"], []).append((fi, g))
+        if not items:
+            raise DatasetError("no visible training objects", file=str(ds.root / split),
+                               expected="GT instances with visib_fract >= 0.3", found="none")
+    else:
+        maps = InstanceMaps(ds)
+        usable = [i for i, f in enumerate(frames) if f.gts and f.depth_path]
+        if not usable:
+            raise DatasetError("no training frames with depth and GT", file=str(ds.root / split),
+                               expected="depth PNGs", found="none")
+    model.to(cfg.device)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.steps, eta_min=cfg.lr * 0.05)
+    losses = []
+    t0 = time.perf_counter()
+    model.train()
+    for step in range(cfg.steps):
+        if cfg.family == "rgb":
+            b = rgb_batch(model, frames, objects, items, rng, cfg.batch)
+            loss = rgb_step_loss(model, b)
+        else:
+            b = rgbd_batch(model, frames, objects, cls_of, maps, rng, cfg.batch, norm_mm, usable)
+            out = model(b["rgb"], b["uvn"], b["pts"])
+            loss = pvn_loss(out, b["labels"], b["kp"], b["ctr"])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(loss.item())
+        if progress:
+            progress(step, losses[-1])
+    train_s = time.perf_counter() - t0
+    ckpt = {"config": asdict(cfg), "state_dict": model.state_dict(), "losses": losses,
+            "train_time_s": train_s, "versions": versions(), "objects": _obj_meta(objects),
+            "train_split": split, "norm_mm": norm_mm, "cls_of": cls_of}
+    if cfg.family == "rgb":
+        ckpt["refs"] = model.refs
+    return ckpt
+
+
+def save_checkpoint(ckpt: dict, path: str | Path) -> Path:
+    buf = io.BytesIO()
+    torch.save(ckpt, buf)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: str | Path) -> tuple[torch.nn.Module, dict]:
+    p = Path(path)
+    if not p.is_file():
+        raise LightlabError("checkpoint not found", file=str(p), expected="a file written by 'lightlab train'", found="no such file")
+    ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    cfg = TrainConfig(**ckpt["config"])
+    torch.manual_seed(cfg.seed)
+    model = build_model(cfg, len(ckpt["objects"]))
+    model.load_state_dict(ckpt["state_dict"])
+    if cfg.family == "rgb":
+        model.refs = ckpt["refs"]
+    model.eval()
+    return model, ckpt
+
+
+def objects_from_meta(meta: dict) -> dict[int, ObjectInfo]:
+    return {int(k): ObjectInfo(int(k), v["diameter_mm"], np.array(v["centre_mm"]), np.array(v["keypoints_mm"]))
+            for k, v in meta.items()}
+
+
+# ---------------------------------------------------------------------------- prediction
+def format_results_csv(rows: list[dict]) -> str:
+    """BOP19 results CSV: scene_id,im_id,obj_id,score,R (9 row-major, spaces),t (3, mm),time (s)."""
+    lines = ["scene_id,im_id,obj_id,score,R,t,time"]
+    for r in rows:
+        R = " ".join(f"{v:.9g}" for v in np.asarray(r["R"]).ravel())
+        t = " ".join(f"{v:.9g}" for v in np.asarray(r["t"]).ravel())
+        lines.append(f"{r['scene_id']},{r['im_id']},{r['obj_id']},{r['score']:.6g},{R},{t},{r['time']:.6f}")
+    return "\n".join(lines) + "\n"
+
+
+def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: str | Path,
+            threads: int = 2, device: str = "cpu") -> dict:
+    """Estimate every target of ``split`` (test_targets_bop19.json restricted to the split's
+    images, or every GT object if the file is absent); write the CSV atomically. The time
+    column is the wall time of all estimates of that image. Returns a summary with the mean
+    attention-gate statistics."""
+    torch.set_num_threads(int(threads))
+    torch.use_deterministic_algorithms(True)
+    model, ckpt = load_checkpoint(checkpoint)
+    model.to(device)
+    cfg = TrainConfig(**ckpt["config"])
+    objects = objects_from_meta(ckpt["objects"])
+    ds = BopDataset(dataset)
+    frames = load_frames(ds, split)
+    by_key = {(f.scene_id, f.im_id): f for f in frames}
+    try:
+        targets = [t for t in ds.test_targets() if (t["scene_id"], t["im_id"]) in by_key]
+    except DatasetError:
+        targets = []
+    if not targets:
+        targets = [{"scene_id": f.scene_id, "im_id": f.im_id, "obj_id": o, "inst_count": 1}
+                   for f in frames for o in sorted({g["obj_id"] for g in f.gts})]
+    per_image: dict[tuple, list[int]] = {}
+    for t in targets:
+        if t["obj_id"] in objects:
+            per_image.setdefault((t["scene_id"], t["im_id"]), []).append(t["obj_id"])
+    rows, gates, cache = [], [], {}
+    cls_of = {int(k): v for k, v in ckpt["cls_of"].items()}
+    for key in sorted(per_image):
+        f = by_key[key]
+        t0 = time.perf_counter()
+        ests = []
+        if cfg.family == "rgb":
+            for oid in per_image[key]:
+                if oid in model.refs:
+                    R, t, s = estimate_rgb(model, f, objects[oid], cache)
+                    ests.append((oid, R, t, s))
+        else:
+            ests = _estimate_rgbd(model, f, objects, cls_of, per_image[key], ckpt["norm_mm"])
+        dt = time.perf_counter() - t0
+        gates.append(gate_stats(model))
+        for oid, R, t, s in ests:
+            rows.append({"scene_id": key[0], "im_id": key[1], "obj_id": oid, "score": s, "R": R, "t": t, "time": dt})
+    atomic_write_text(out_csv, format_results_csv(rows))
+    summary = {"split": split, "n_targets": len(targets), "n_estimates": len(rows), "gates": _mean_gates(gates)}
+    atomic_write_json(str(out_csv) + ".gates.json", summary, pretty=True)
+    return summary
+
+
+def _mean_gates(gates: list[list[dict]]) -> list[dict]:
+    acc: dict[str, list] = {}
+    for g in gates:
+        for m in g:
+            acc.setdefault(m["module"], []).append((m["mean"], m["std"], m["kind"]))
+    return [{"module": k, "kind": v[0][2], "mean": float(np.mean([x[0] for x in v])),
+             "std": float(np.mean([x[1] for x in v]))} for k, v in acc.items()]
+
+
+@torch.no_grad()
+def _estimate_rgbd(model: PVNLite, f: Frame, objects: dict[int, ObjectInfo], cls_of: dict[int, int],
+                   oids: list[int], norm_mm: float) -> list[tuple]:
+    img = f.rgb()
+    H, W = img.shape[:2]
+    spec = frame_spec(H, W, model.img_px)
+    rng = np.random.default_rng(1000003 * f.scene_id + f.im_id)  # fixed per-image point seed
+    d = rgbd_inputs(model, f, spec, img, rng, norm_mm)
+    out = model(d["rgb"][None], d["uvn"][None], d["pts"][None])
+    prob = torch.softmax(out["seg"][0], 0).numpy()  # (C, N)
+    seg = prob.argmax(0)
+    kp = out["kp"][0].numpy() * norm_mm
+    ct = out["ctr"][0].numpy() * norm_mm
+    res = []
+    for oid in oids:
+        c = cls_of.get(oid)
+        if c is None:
+            continue
+        sel = np.flatnonzero(seg == c)
+        if len(sel) < 8:  # too few points: fall back to the most probable ones
+            sel = np.argsort(-prob[c])[:16]
+        obj = objects[oid]
+        R, t, n_in = vote_pose(d["xyz"][sel], kp[sel], ct[sel], obj.keypoints_mm, obj.centre_mm, obj.diameter_mm)
+        res.append((oid, R, t, float(prob[c, sel].mean())))
+    return res

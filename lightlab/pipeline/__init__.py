@@ -1,0 +1,1 @@
+"""Orchestration: work units (one BOP scene each), workers, shards, resume, progress."""

@@ -1,0 +1,89 @@
+"""``lightlab preview``: a quick, low-spp look at a sweep before paying for it.
+
+Views of the first scene are rows, light levels are columns; each tile is
+labelled with its achieved illuminance and clipped fraction. Nothing is written
+except the PNG.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from lightlab.plan import types as T
+
+
+def scale_view(view: T.ViewSpec, width: int) -> T.ViewSpec:
+    """The same view at another resolution (OpenCV pixel centres: u' = s(u + 0.5) - 0.5)."""
+    s = width / view.width
+    height = max(8, int(round(view.height * s)))
+    K = view.K.astype(float).copy()
+    K[0, 0] *= s
+    K[1, 1] *= s
+    K[0, 2] = s * (K[0, 2] + 0.5) - 0.5
+    K[1, 2] = s * (K[1, 2] + 0.5) - 0.5
+    return dataclasses.replace(view, K=K, width=width, height=height)
+
+
+def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: int = 8, width: int = 256,
+            overrides: dict | None = None) -> Path:
+    """Render ``views`` views of the first scene at ``spp`` and ``width`` px and
+    write the level-by-view contact sheet; returns the PNG path."""
+    from PIL import Image, ImageDraw
+
+    from lightlab.bop.gt_info import compute_gt_info, quantize_depth
+    from lightlab.camera.exposure import fixed_exposure
+    from lightlab.pipeline.unit import develop_levels, probe_seeds
+    from lightlab.plan.build import plan_from_file
+    from lightlab.render.scene import SceneRenderer
+    from lightlab.render.variants import resolve_variant, set_variant
+    from lightlab.io.atomic import atomic_write_png
+
+    plan = plan_from_file(recipe_path, dict(overrides or {}, **{"render.spp": spp}))
+    scene = plan.scenes[0]
+    vs = [scale_view(v, width) for v in scene.views[:views]]
+    scene = dataclasses.replace(scene, views=tuple(vs))
+    w, h = vs[0].width, vs[0].height
+    plan = dataclasses.replace(plan, width=w, height=h, K=vs[0].K, scenes=(scene,),
+                               probe=dataclasses.replace(plan.probe, spp=min(plan.probe.spp, 256)))
+    choice = resolve_variant(plan.render.variant)
+    set_variant(choice.variant)
+    renderer = SceneRenderer(scene, plan.render, choice.variant, w, h)
+    fixed = fixed_exposure(plan.exposure, plan.lighting) if plan.exposure.mode == "fixed" else None
+    rows = []
+    labels = []
+    for view in vs:
+        gt = renderer.ground_truth(view)
+        depth_png, _ = quantize_depth(gt.depth_z_mm, plan.output.depth_scale)
+        _, _, masks_visib = compute_gt_info(depth_png, plan.output.depth_scale, view.K, gt.object_dist_3x_mm,
+                                            plan.output.delta_mm)
+        images = {g: renderer.render_group(view, g) for g in scene.light_groups}
+        a, b = probe_seeds(view)
+        unit = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, a) for g in scene.light_groups}
+        check = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, b) for g in scene.light_groups}
+        # a preview must show the sweep even where the probe is noisy: widen the tolerance
+        loose = dataclasses.replace(plan, lighting=dataclasses.replace(plan.lighting, tolerance_ev=10.0)) \
+            if plan.lighting else plan
+        tiles, row_labels = [], []
+        for level, _rad, cap, stats, record, _err in develop_levels(loose, scene, view, images, unit, check,
+                                                                     masks_visib, fixed, {}):
+            tiles.append(cap.rgb8)
+            name = level.name if level else "abs"
+            row_labels.append(f"{name} {record['achieved_illuminance_lux']:.3g} lx  "
+                              f"clip {100 * (stats.get('clip_frac') or 0):.1f}%")
+        rows.append(tiles)
+        labels.append(row_labels)
+    n_rows, n_cols = len(rows), len(rows[0])
+    pad, band = 4, 16
+    sheet = Image.new("RGB", (n_cols * (w + pad) + pad, n_rows * (h + band + pad) + pad), (24, 24, 24))
+    draw = ImageDraw.Draw(sheet)
+    for r, (tiles, row_labels) in enumerate(zip(rows, labels)):
+        for c, (tile, text) in enumerate(zip(tiles, row_labels)):
+            x, y = pad + c * (w + pad), pad + r * (h + band + pad)
+            draw.text((x + 2, y + 2), text, fill=(230, 230, 230))
+            sheet.paste(Image.fromarray(tile), (x, y + band))
+    out = Path(out_png) if out_png else Path(Path(recipe_path).stem + "_preview.png")
+    atomic_write_png(out, np.asarray(sheet))
+    return out

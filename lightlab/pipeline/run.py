@@ -1,0 +1,386 @@
+"""Render a recipe into a BOP dataset: resumable, parallel, shardable.
+
+Layout of lightlab's bookkeeping (all at the dataset root, never beside scene
+folders, so bop_toolkit's scene discovery is unaffected):
+
+- ``.lightlab/state.json``: the plan hash; a rerun into the same folder must
+  come from the same recipe (or pass ``overwrite``).
+- ``.lightlab/done/<split>_<scene>.json``: written *last* for each finished unit.
+  A unit without its marker is rendered again from scratch (every file is
+  written atomically, and rendering is deterministic, so the bytes are the same).
+- ``lightlab_info.json``: provenance (recipe as given and resolved, seed,
+  versions, variant, level table, conventions, manifest with checksums); fully
+  deterministic. ``lightlab_run.json``: per-stage timings and run facts (not
+  deterministic by nature).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import platform
+import shutil
+import sys
+import time
+from collections import defaultdict
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from lightlab import __version__
+from lightlab.errors import LightlabError
+from lightlab.io.atomic import atomic_write_json, atomic_write_text, read_json, sweep_temp_files
+from lightlab.plan import types as T
+
+STATE_DIR = ".lightlab"
+
+
+@dataclass(frozen=True)
+class Shard:
+    index: int
+    count: int
+
+    @staticmethod
+    def parse(text: str) -> "Shard":
+        try:
+            i, n = (int(x) for x in text.split("/"))
+        except ValueError:
+            raise LightlabError("--shard must look like i/n (e.g. 0/4)", found=text) from None
+        if not (n >= 1 and 0 <= i < n):
+            raise LightlabError("--shard i/n needs 0 <= i < n", found=text)
+        return Shard(i, n)
+
+
+def plan_hash(plan: T.DatasetPlan) -> str:
+    """Hash of what determines the output bytes: the resolved recipe and the
+    lightlab version."""
+    blob = json.dumps({"recipe": plan.recipe_resolved, "lightlab": __version__}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _marker(root: Path, scene: T.SceneSpec) -> Path:
+    return root / STATE_DIR / "done" / f"{scene.split}_{scene.scene_id:06d}.json"
+
+
+def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | None = None) -> list[T.SceneSpec]:
+    """The scenes this invocation is responsible for: the first ``limit`` scenes
+    of each split (all when None), then every n-th of those for shard i/n."""
+    chosen = []
+    per_split: dict[str, int] = defaultdict(int)
+    for scene in plan.scenes:
+        if limit is not None and per_split[scene.split] >= limit:
+            continue
+        per_split[scene.split] += 1
+        chosen.append(scene)
+    if shard is not None and shard.count > 1:
+        chosen = [s for k, s in enumerate(chosen) if k % shard.count == shard.index]
+    return chosen
+
+
+def _prepare_root(plan: T.DatasetPlan, root: Path, overwrite: bool) -> None:
+    state_path = root / STATE_DIR / "state.json"
+    h = plan_hash(plan)
+    if state_path.exists():
+        state = read_json(state_path)
+        if state.get("plan_hash") != h:
+            if not overwrite:
+                raise LightlabError(
+                    f"{root} holds a dataset rendered from a different recipe "
+                    f"(plan {state.get('plan_hash')} from {state.get('recipe_path')}, now {h})",
+                    expected="the same recipe and lightlab version to resume, or --overwrite to start again")
+            for child in root.iterdir():
+                if child.is_dir():
+                    shutil.rmtree(child)
+                else:
+                    child.unlink()
+    elif root.exists() and any(p for p in root.iterdir() if p.name != STATE_DIR):
+        if not overwrite:
+            raise LightlabError(f"{root} exists and is not a lightlab dataset folder",
+                                expected="a new or empty folder, or --overwrite")
+        shutil.rmtree(root)
+    root.mkdir(parents=True, exist_ok=True)
+    sweep_temp_files(root)
+    atomic_write_json(state_path, {"plan_hash": h, "recipe_path": plan.recipe_path, "lightlab": __version__},
+                      pretty=True)
+
+
+def _write_root_files(plan: T.DatasetPlan, root: Path) -> None:
+    from lightlab.bop.writer import write_camera_json, write_models
+
+    write_camera_json(root, plan.K, plan.width, plan.height, plan.output.depth_scale)
+    write_models(root, list(plan.models))
+    lines = [f"# {plan.name}", "", "Rendered by lightlab from `{}`.".format(Path(plan.recipe_path).name), "",
+             "Objects:"]
+    lines += [f"- obj_{m.obj_id:06d}: {m.name} ({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
+    if plan.lighting is not None:
+        lines += ["", "Light levels (illuminance at the objects):"]
+        lines += [f"- {lv.name}: {lv.illuminance_lux:g} lux (EV100 {lv.ev100:.2f})" for lv in plan.lighting.levels]
+    atomic_write_text(root / "dataset_info.md", "\n".join(lines) + "\n")
+    # the recipe exactly as given, beside the data it produced
+    import yaml
+    atomic_write_text(root / "recipe.yaml", yaml.safe_dump(plan.recipe_given, sort_keys=False))
+
+
+def _versions() -> dict:
+    out = {"lightlab": __version__, "python": platform.python_version()}
+    for mod in ("mitsuba", "drjit", "numpy", "trimesh", "colour"):
+        try:
+            out[mod] = __import__(mod).__version__
+        except Exception:  # pragma: no cover
+            out[mod] = None
+    return out
+
+
+def _manifest(root: Path) -> dict:
+    files = {}
+    for p in sorted(root.rglob("*")):
+        rel = p.relative_to(root).as_posix()
+        if p.is_file() and not rel.startswith(STATE_DIR) and rel not in ("lightlab_info.json", "lightlab_run.json"):
+            files[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return files
+
+
+def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneSpec]) -> None:
+    """Write the dataset-level files once every unit of ``units`` is done."""
+    from lightlab.bop.gt_info import enumerate_test_targets
+    from lightlab.bop.reader import BopDataset
+    from lightlab.bop.writer import write_test_targets
+
+    ds = BopDataset(root)
+    split = _target_split_names(plan, units)[0]
+    scene_ids = [sid for sid in ds.scene_ids(split)] if split in ds.splits() else []
+    targets = enumerate_test_targets({sid: ds.scene_gt(split, sid) for sid in scene_ids},
+                                     {sid: ds.scene_gt_info(split, sid) for sid in scene_ids})
+    write_test_targets(root, targets)
+    info = {
+        "name": plan.name,
+        "recipe_path": Path(plan.recipe_path).name,
+        "recipe_given": plan.recipe_given,
+        "recipe_resolved": plan.recipe_resolved,
+        "plan_hash": plan_hash(plan),
+        "seed": plan.seed,
+        "versions": _versions(),
+        "variant": variant,
+        "delta_mm": plan.output.delta_mm,
+        "depth_scale": plan.output.depth_scale,
+        "units": {"length": "m in scenes, mm in BOP files", "photometric": "linear Y = 1 <=> 1 cd/m^2",
+                  "point_spot": "cd", "directional_projector": "lux", "envmap": "cd/m^2",
+                  "camera_frame": "OpenCV (+X right, +Y down, +Z forward)",
+                  "pixel_centres": "integer coordinates (cx = W/2 - 0.5 is centred)"},
+        "levels": ([{"id": lv.name, "lux": lv.illuminance_lux, "ev100": round(lv.ev100, 4)}
+                    for lv in plan.lighting.levels] if plan.lighting else None),
+        "reference_level": plan.lighting.reference if plan.lighting else None,
+        "key_to_ambient_stops": plan.lighting.key_to_ambient_stops if plan.lighting else None,
+        "projector_fraction": plan.lighting.projector_fraction if plan.lighting else None,
+        "exposure": asdict(plan.exposure),
+        "sensor": asdict(plan.sensor),
+        "splits": sorted({n for s in units for n in plan.split_names(s.split)}),
+        "scenes": len(units),
+        "images_per_split": sum(len(s.views) for s in units),
+    }
+    info["manifest_sha256"] = _manifest(root)
+    atomic_write_json(root / "lightlab_info.json", info, pretty=True)
+
+
+def _target_split_names(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> list[str]:
+    """Splits whose targets go into test_targets_bop19.json, first one used: the
+    test split at the reference level (visibility is geometric, so one level
+    serves all levels)."""
+    bases = sorted({s.split for s in units})
+    test_bases = [b for b in bases if b.startswith("test")] or bases
+    names = []
+    for b in test_bases:
+        if plan.lighting is None:
+            names.append(b)
+        else:
+            names.append(f"{b}_{plan.lighting.reference}")
+    return names
+
+
+# --------------------------------------------------------------------------- workers
+_WORKER: dict = {}
+
+
+def _worker_init(plan_bytes: bytes, variant: str, threads: int, queue) -> None:
+    import pickle
+
+    from lightlab.render.variants import set_thread_count, set_variant
+
+    _WORKER["plan"] = pickle.loads(plan_bytes)
+    _WORKER["variant"] = variant
+    _WORKER["queue"] = queue
+    set_variant(variant)
+    set_thread_count(threads)
+
+
+def _worker_run(index: int, root: str):
+    from lightlab.pipeline.unit import render_unit
+
+    plan = _WORKER["plan"]
+    scene = plan.scenes[index]
+    q = _WORKER["queue"]
+    res = render_unit(plan, scene, Path(root), _WORKER["variant"], on_image=lambda n: q.put(n))
+    _write_marker(Path(root), scene, res)
+    return asdict(res)
+
+
+def _write_marker(root: Path, scene: T.SceneSpec, res) -> None:
+    atomic_write_json(_marker(root, scene), {"unit": scene.unit_id, "images": res.n_images,
+                                             "timings_s": res.timings_s}, pretty=True)
+
+
+@dataclass
+class RunSummary:
+    root: Path
+    variant: str
+    variant_warning: str | None
+    rendered_units: int
+    skipped_units: int
+    images: int
+    wall_s: float
+    timings_s: dict
+    finalized: bool
+    remaining_units: int
+    calibration_error_ev: dict
+    clip_frac: dict
+    dark_frac: dict
+    depth_clipped_px: int
+
+
+def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int = 1, shard: Shard | None = None,
+                limit: int | None = None, overwrite: bool = False, progress: bool = True) -> RunSummary:
+    """Render (or resume) ``plan`` into ``out_dir``; see the module docstring."""
+    import pickle
+
+    from lightlab.pipeline.progress import ProgressReporter
+    from lightlab.render.variants import resolve_variant, set_thread_count, set_variant
+
+    root = Path(out_dir)
+    t_start = time.perf_counter()
+    choice = resolve_variant(plan.render.variant)
+    variant = choice.variant
+    _prepare_root(plan, root, overwrite)
+    _write_root_files(plan, root)
+
+    all_units = select_units(plan, None, limit)
+    mine = select_units(plan, shard, limit)
+    todo = [s for s in mine if not _marker(root, s).exists()]
+    skipped = len(mine) - len(todo)
+    n_levels = len(plan.lighting.levels) if plan.lighting else 1
+    total_images = sum(len(s.views) for s in todo) * n_levels
+    index_of = {id(s): k for k, s in enumerate(plan.scenes)}
+
+    results = []
+    reporter = ProgressReporter(total_images, enabled=progress,
+                                description=f"{plan.name}: {len(todo)} scenes x {n_levels} levels")
+    with reporter:
+        if workers <= 1 or len(todo) <= 1:
+            set_variant(variant)
+            from lightlab.pipeline.unit import render_unit
+            for scene in todo:
+                res = render_unit(plan, scene, root, variant, on_image=reporter.advance)
+                _write_marker(root, scene, res)
+                results.append(asdict(res))
+        else:
+            ctx = mp.get_context("spawn")
+            threads = max(1, (os.cpu_count() or 2) // workers)
+            with mp.Manager() as manager:
+                queue = manager.Queue()
+                with ctx.Pool(workers, initializer=_worker_init,
+                              initargs=(pickle.dumps(plan), variant, threads, queue)) as pool:
+                    pending = [pool.apply_async(_worker_run, (index_of[id(s)], str(root))) for s in todo]
+                    while pending:
+                        while not queue.empty():
+                            reporter.advance(queue.get())
+                        still = []
+                        for job in pending:
+                            if job.ready():
+                                results.append(job.get())  # re-raises worker errors
+                            else:
+                                still.append(job)
+                        pending = still
+                        time.sleep(0.05)
+                    while not queue.empty():
+                        reporter.advance(queue.get())
+
+    remaining = [s for s in all_units if not _marker(root, s).exists()]
+    finalized = False
+    if not remaining:
+        finalize(plan, root, variant, all_units)
+        finalized = True
+    timings: dict[str, float] = defaultdict(float)
+    cal, clip, dark = defaultdict(list), defaultdict(list), defaultdict(list)
+    depth_clipped = 0
+    for r in results:
+        for k, v in r["timings_s"].items():
+            timings[k] += v
+        for k, v in r["achieved_error_ev"].items():
+            cal[k] += v
+        for k, v in r["clip_frac"].items():
+            clip[k] += v
+        for k, v in r["dark_frac"].items():
+            dark[k] += v
+        depth_clipped += r["depth_clipped_px"]
+    wall = time.perf_counter() - t_start
+    summary = RunSummary(root=root, variant=variant, variant_warning=choice.warning, rendered_units=len(todo),
+                         skipped_units=skipped, images=sum(r["n_images"] for r in results), wall_s=wall,
+                         timings_s=dict(timings), finalized=finalized, remaining_units=len(remaining),
+                         calibration_error_ev=dict(cal), clip_frac=dict(clip), dark_frac=dict(dark),
+                         depth_clipped_px=depth_clipped)
+    _append_run_record(root, summary, workers, shard)
+    return summary
+
+
+def _append_run_record(root: Path, summary: RunSummary, workers: int, shard: Shard | None) -> None:
+    path = root / "lightlab_run.json"
+    runs = read_json(path).get("runs", []) if path.exists() else []
+    runs.append({"finished_unix": round(time.time(), 3), "host": platform.node(), "workers": workers,
+                 "shard": f"{shard.index}/{shard.count}" if shard else None, "variant": summary.variant,
+                 "rendered_units": summary.rendered_units, "skipped_units": summary.skipped_units,
+                 "images": summary.images, "wall_s": round(summary.wall_s, 3),
+                 "timings_s": {k: round(v, 4) for k, v in summary.timings_s.items()}})
+    atomic_write_json(path, {"runs": runs}, pretty=True)
+
+
+def render_recipe(recipe_path: str, out_dir: str, overrides: dict | None = None, **kwargs) -> Path:
+    """Plan and render a recipe file; returns the dataset root (see render_plan)."""
+    from lightlab.plan.build import plan_from_file
+
+    plan = plan_from_file(recipe_path, overrides)
+    kwargs.setdefault("progress", False)
+    summary = render_plan(plan, out_dir, **kwargs)
+    if not summary.finalized:
+        raise LightlabError(f"{out_dir}: {summary.remaining_units} scenes are still to be rendered")
+    return Path(out_dir)
+
+
+def merge_datasets(sources: list[str], out_dir: str, plan: T.DatasetPlan, variant: str) -> Path:
+    """Merge shard folders rendered from the same recipe into ``out_dir``."""
+    root = Path(out_dir)
+    h = plan_hash(plan)
+    _prepare_root(plan, root, overwrite=False)
+    _write_root_files(plan, root)
+    for src in sources:
+        src_root = Path(src)
+        state = src_root / STATE_DIR / "state.json"
+        if not state.exists() or read_json(state).get("plan_hash") != h:
+            raise LightlabError(f"{src} is not a shard of this recipe", expected=f"plan hash {h}")
+        for marker in sorted((src_root / STATE_DIR / "done").glob("*.json")):
+            split, scene = marker.stem.rsplit("_", 1)
+            for split_dir in [split] + (plan.split_names(split) if plan.lighting else []):
+                s = src_root / split_dir / scene
+                if s.is_dir():
+                    dst = root / split_dir / scene
+                    if dst.exists():
+                        shutil.rmtree(dst)
+                    shutil.copytree(s, dst)
+            (root / STATE_DIR / "done").mkdir(parents=True, exist_ok=True)
+            shutil.copy2(marker, root / STATE_DIR / "done" / marker.name)
+    units = select_units(plan)
+    missing = [s.unit_id for s in units if not _marker(root, s).exists()]
+    if missing:
+        raise LightlabError(f"merge is missing {len(missing)} scenes, e.g. {', '.join(missing[:5])}",
+                            expected="every shard i/n of the recipe")
+    finalize(plan, root, variant, units)
+    return root

@@ -1,0 +1,44 @@
+"""The one-screen summary printed at the end of ``lightlab render``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lightlab.plan import types as T
+
+
+def print_summary(plan: T.DatasetPlan, summary) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(stderr=False)
+    t = Table(title=f"lightlab render: {plan.name}", show_header=True)
+    t.add_column("what")
+    t.add_column("value", overflow="fold")
+    t.add_row("dataset", str(summary.root))
+    t.add_row("variant", summary.variant + (f"  (warning: {summary.variant_warning})"
+                                            if summary.variant_warning else ""))
+    t.add_row("scenes", f"{summary.rendered_units} rendered, {summary.skipped_units} already done"
+              + (f", {summary.remaining_units} left for other shards" if summary.remaining_units else ""))
+    rate = summary.images / summary.wall_s if summary.wall_s > 0 else 0
+    t.add_row("images", f"{summary.images} in {summary.wall_s:.1f} s ({rate:.2f} img/s)")
+    total = sum(v for k, v in summary.timings_s.items() if k != "mitsuba_render_only") or 1.0
+    stages = ", ".join(f"{k} {v:.1f}s ({100 * v / total:.0f}%)" for k, v in summary.timings_s.items()
+                       if k != "mitsuba_render_only")
+    t.add_row("stages", stages or "-")
+    if plan.lighting is not None:
+        for lv in plan.lighting.levels:
+            err = summary.calibration_error_ev.get(lv.name, [])
+            clip = summary.clip_frac.get(lv.name, [])
+            dark = summary.dark_frac.get(lv.name, [])
+            if not err:
+                continue
+            t.add_row(f"{lv.name} {lv.illuminance_lux:g} lux",
+                      f"achieved max |err| {np.max(np.abs(err)):.3f} EV; clipped {np.median(clip):.1%}, "
+                      f"dark {np.median(dark):.1%} (median per image)")
+    if summary.depth_clipped_px:
+        t.add_row("depth", f"{summary.depth_clipped_px} px beyond the depth PNG range were clipped "
+                  f"(raise output.depth_scale)")
+    t.add_row("finalised", "yes: validate with `lightlab validate " + str(summary.root) + "`"
+              if summary.finalized else "no: other scenes remain")
+    console.print(t)

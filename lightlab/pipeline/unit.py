@@ -1,0 +1,200 @@
+"""Render one work unit: one BOP scene, all its views, all light levels.
+
+Per view: ray-cast ground truth once, render each light group once at unit
+scale, probe each group at the object, then for every level mix the groups
+linearly, expose, run the sensor and write. Geometry is shared by every level,
+so the levels are paired by construction.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lightlab.errors import CalibrationError, Problem
+from lightlab.plan import types as T
+
+
+@dataclass
+class UnitResult:
+    unit_id: str
+    n_views: int
+    n_images: int
+    timings_s: dict = field(default_factory=dict)
+    achieved_error_ev: dict = field(default_factory=dict)  # level -> list of errors
+    clip_frac: dict = field(default_factory=dict)
+    dark_frac: dict = field(default_factory=dict)
+    depth_clipped_px: int = 0
+
+
+def _levels(plan: T.DatasetPlan) -> list[T.LightLevel | None]:
+    return list(plan.lighting.levels) if plan.lighting is not None else [None]
+
+
+def split_name(plan: T.DatasetPlan, base: str, level: T.LightLevel | None) -> str:
+    return base if level is None else f"{base}_{level.name}"
+
+
+def probe_seeds(view: T.ViewSpec) -> tuple[int, int]:
+    """Two independent probe seeds per view: one calibrates, the other re-measures
+    (so the achieved level is a measurement, not the calibration echoed back)."""
+    ss = np.random.SeedSequence([view.render_seed, view.im_id, 7919])
+    a, b = ss.generate_state(2)
+    return int(a), int(b)
+
+
+def develop_levels(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, images: dict, unit_lux: dict,
+                   check_lux: dict, masks_visib: list, fixed_exposure_value, render_record: dict):
+    """For each light level: mix the unit-scale group renders, check the achieved
+    illuminance, expose, run the sensor and measure. Yields
+    ``(level, radiance_nit, capture, stats, scene_light_record, error_ev)``."""
+    from lightlab.camera.exposure import auto_exposure
+    from lightlab.camera.record import light_record
+    from lightlab.camera.sensor import capture
+    from lightlab.camera.stats import image_stats
+    from lightlab.lighting import photometry as ph
+
+    lighting = plan.lighting
+    roles = dict(lighting.group_roles) if lighting else {}
+    groups = scene.light_groups
+    levels = _levels(plan)
+    fixed = fixed_exposure_value
+    vis_masks = {gt_id: m for gt_id, m in enumerate(masks_visib)}
+    union_mask = np.any(np.stack(masks_visib), axis=0) if masks_visib else None
+    for li, level in enumerate(levels):
+        if level is not None:
+            targets = ph.group_targets_lux(level.illuminance_lux, lighting.key_to_ambient_stops,
+                                           lighting.projector_fraction, {g: roles[g] for g in groups})
+            scales = ph.solve_group_scales(targets, unit_lux)
+            achieved = ph.achieved_lux(scales, check_lux)
+            try:
+                err_ev = ph.check_level(level, achieved, lighting.tolerance_ev)
+            except CalibrationError as exc:
+                first = exc.problems[0]
+                raise CalibrationError(Problem(
+                    f"{scene.unit_id} image {view.im_id}: {first.message}", where=first.where,
+                    expected=f"|error| <= {lighting.tolerance_ev} EV (raise probe.spp for a less noisy probe, "
+                             f"or probe.tolerance_ev)", found=first.found)) from None
+            target_lux = level.illuminance_lux
+        else:
+            scales = {g: 1.0 for g in groups}
+            achieved = float(sum(check_lux.values()))
+            target_lux, err_ev = None, None
+        radiance = ph.mix_groups(images, scales)
+        exposure = fixed if fixed is not None else auto_exposure(radiance, plan.exposure, union_mask)
+        rng = np.random.default_rng(np.random.SeedSequence([view.noise_seed, li]))
+        cap = capture(radiance, exposure, plan.sensor, rng, K=view.K, noise_seed=view.noise_seed)
+        stats = image_stats(radiance, cap, vis_masks)
+        group_record = {}
+        for light in scene.lights:
+            entry = group_record.setdefault(light.group, {
+                "type": light.type, "role": roles.get(light.group), "probe_unit_lux": unit_lux[light.group],
+                "scale": scales[light.group], "lights": []})
+            entry["lights"].append({k: v for k, v in {
+                "name": light.name, "type": light.type, "source": light.envmap_source or None,
+                "yaw_deg": light.yaw_deg if light.type in ("envmap", "sunsky") else None,
+                "position_m": list(light.position_m) if light.position_m else None,
+                "cct_k": light.cct_k, "color_rgb": list(light.color_rgb)}.items() if v is not None})
+        record = light_record(
+            level=level, target_lux=target_lux, achieved_lux=achieved, groups=group_record,
+            exposure=exposure, capture_record=cap.record(),
+            optics={"glare_eta": plan.sensor.glare_eta, "glare_p": plan.sensor.glare_p,
+                    "vignetting": plan.sensor.vignetting},
+            tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
+            key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
+            projector_fraction=lighting.projector_fraction if lighting else None)
+        yield level, radiance, cap, stats, record, err_ev
+
+
+def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant: str,
+                on_image=None) -> UnitResult:
+    """Render and write every image of ``scene``; returns timings and checks.
+
+    ``on_image(n)`` is called after each view with the number of images written.
+    """
+    from lightlab.bop.gt_info import compute_gt_info, quantize_depth
+    from lightlab.bop.writer import SceneWriter
+    from lightlab.camera.exposure import fixed_exposure
+    from lightlab.plan.geometry import pose_m2c
+    from lightlab.render.scene import SceneRenderer
+
+    timings: dict[str, float] = defaultdict(float)
+    result = UnitResult(unit_id=scene.unit_id, n_views=len(scene.views), n_images=0)
+    t0 = time.perf_counter()
+    renderer = SceneRenderer(scene, plan.render, variant, plan.width, plan.height)
+    timings["scene_build"] += time.perf_counter() - t0
+
+    levels = _levels(plan)
+    writers = {lv.name if lv else None: SceneWriter(out_root, split_name(plan, scene.split, lv), scene.scene_id)
+               for lv in levels}
+    lighting = plan.lighting
+    groups = scene.light_groups
+    fixed = fixed_exposure(plan.exposure, lighting) if plan.exposure.mode == "fixed" else None
+    depth_scale = plan.output.depth_scale
+    render_record = {"variant": variant, "spp": plan.render.spp, "max_depth": plan.render.max_depth,
+                     "integrator": plan.render.integrator, "rfilter": plan.render.rfilter}
+    try:
+        import mitsuba
+        render_record["mitsuba"] = mitsuba.__version__
+    except Exception:  # pragma: no cover
+        pass
+
+    for view in scene.views:
+        t = time.perf_counter()
+        gt = renderer.ground_truth(view)
+        depth_png, n_clipped = quantize_depth(gt.depth_z_mm, depth_scale)
+        result.depth_clipped_px += int(n_clipped)
+        infos, masks, masks_visib = compute_gt_info(depth_png, depth_scale, view.K, gt.object_dist_3x_mm,
+                                                    plan.output.delta_mm)
+        gt_poses = []
+        for inst in scene.annotated:
+            R_m2c, t_m2c_mm = pose_m2c(view.R_w2c, view.t_w2c_m, inst.R_m2w, inst.t_m2w_m)
+            gt_poses.append((inst.model.obj_id, R_m2c, t_m2c_mm))
+        timings["ground_truth"] += time.perf_counter() - t
+
+        t = time.perf_counter()
+        images = {g: renderer.render_group(view, g) for g in groups}
+        timings["render"] += time.perf_counter() - t
+
+        t = time.perf_counter()
+        seed_cal, seed_check = probe_seeds(view)
+        unit_lux = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, seed_cal) for g in groups}
+        check_lux = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, seed_check)
+                     for g in groups}
+        timings["probe"] += time.perf_counter() - t
+
+        t = time.perf_counter()
+        developed = develop_levels(plan, scene, view, images, unit_lux, check_lux, masks_visib, fixed,
+                                   render_record)
+        for level, radiance, cap, stats, record, err_ev in developed:
+            timings["camera"] += time.perf_counter() - t
+            key = level.name if level else None
+            if err_ev is not None:
+                result.achieved_error_ev.setdefault(key, []).append(float(err_ev))
+            result.clip_frac.setdefault(key, []).append(float(stats.get("clip_frac") or 0.0))
+            result.dark_frac.setdefault(key, []).append(float(stats.get("dark_frac") or 0.0))
+
+            t = time.perf_counter()
+            t_w2c_mm = np.asarray(view.t_w2c_m, float) * 1000.0
+            writers[key].add_image(view.im_id, view.K, view.R_w2c, t_w2c_mm, depth_scale, gt_poses, infos,
+                                   masks, masks_visib, depth_png, rgb_uint8=cap.rgb8,
+                                   hdr_float32=radiance.astype(np.float32) if plan.output.write_exr else None,
+                                   light_record=record)
+            timings["write"] += time.perf_counter() - t
+            result.n_images += 1
+            t = time.perf_counter()
+        if on_image is not None:
+            on_image(len(levels))
+
+    t = time.perf_counter()
+    for w in writers.values():
+        w.finish()
+    timings["write"] += time.perf_counter() - t
+    # the renderer's own counter isolates mi.render from our conversion work
+    timings["mitsuba_render_only"] = float(renderer.timings().get("render", {}).get("seconds", 0.0))
+    result.timings_s = dict(timings)
+    return result

@@ -1,0 +1,410 @@
+"""Recipe -> :class:`DatasetPlan`: resolve assets, draw layouts, lights and views.
+
+Everything that can be wrong with a recipe is found here, before anything is
+rendered or written: unknown library names, missing files, unusable meshes,
+inconsistent lighting. Each error names the recipe file and the YAML path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from lightlab.errors import LightlabError, Problem, RecipeError
+from lightlab.plan import types as T
+from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
+from lightlab.recipe.load import load_recipe, recipe_line_index, yaml_path
+from lightlab.recipe.schema import ROLES, LightConfig, Recipe
+
+DEFAULT_DECADE = {"L1": 10.0, "L2": 100.0, "L3": 1000.0, "L4": 10000.0, "L5": 100000.0}
+LADDER_2K = {"L1": 10.0, "L2": 80.0, "L3": 640.0, "L4": 5120.0, "L5": 40960.0}
+
+
+class _Ctx:
+    """Carries the recipe file and its line index so errors can be located."""
+
+    def __init__(self, recipe_path: str):
+        self.file = recipe_path
+        self.base_dir = Path(recipe_path).resolve().parent
+        try:
+            self.lines = recipe_line_index(recipe_path)
+        except OSError:
+            self.lines = {}
+
+    def where(self, loc: tuple) -> str:
+        for cut in range(len(loc), -1, -1):
+            if loc[:cut] in self.lines:
+                return f"{yaml_path(loc)} (line {self.lines[loc[:cut]]})"
+        return yaml_path(loc)
+
+    def error(self, loc: tuple, message: str, expected: str | None = None, found: str | None = None):
+        return RecipeError(Problem(message, file=self.file, where=self.where(loc), expected=expected, found=found))
+
+    def path(self, loc: tuple, value: str, what: str) -> Path:
+        p = Path(value)
+        if not p.is_absolute():
+            p = self.base_dir / p
+        if not p.is_file():
+            raise self.error(loc, f"{what} not found", expected="an existing file (relative to the recipe)",
+                             found=str(p))
+        return p
+
+
+def _suggest(name: str, valid: list[str]) -> str:
+    guess = difflib.get_close_matches(name, valid, n=1, cutoff=0.4)
+    return f"; did you mean `{guess[0]}`?" if guess else ""
+
+
+def _material(ctx: _Ctx, loc: tuple, spec) -> T.MaterialSpec:
+    from lightlab.assets.materials import resolve_material
+
+    try:
+        return resolve_material(spec, where=ctx.where(loc))
+    except LightlabError as exc:
+        for p in exc.problems:
+            p.file = p.file or ctx.file
+            p.where = p.where or ctx.where(loc)
+        raise
+
+
+def _load_object(ctx: _Ctx, loc: tuple, entry, obj_id: int) -> T.ObjectModel:
+    from lightlab.assets import library
+
+    if entry.builtin is not None:
+        names = library.builtin_object_names()
+        if entry.builtin not in names:
+            raise ctx.error(loc + ("builtin",), f"unknown builtin object `{entry.builtin}`"
+                            f"{_suggest(entry.builtin, names)}", expected="one of: " + ", ".join(names))
+        model = library.load_builtin_object(entry.builtin, obj_id)
+    else:
+        path = ctx.path(loc + ("mesh",), entry.mesh, "mesh file")
+        material = _material(ctx, loc + ("material",), entry.material or "plastic_matte_grey")
+        try:
+            model = library.load_mesh_object(
+                path, unit=entry.unit, obj_id=obj_id, material=material, name=entry.name,
+                symmetries_discrete=getattr(entry, "symmetries_discrete", None) or (),
+                symmetries_continuous=getattr(entry, "symmetries_continuous", None) or ())
+        except LightlabError as exc:
+            for p in exc.problems:
+                p.where = p.where or ctx.where(loc + ("mesh",))
+                p.file = p.file or str(path)
+            raise
+    # material overrides
+    parts = list(model.parts)
+    if getattr(entry, "material", None) is not None and entry.builtin is not None:
+        mat = _material(ctx, loc + ("material",), entry.material)
+        parts = [dataclasses.replace(p, material=mat) for p in parts]
+    if getattr(entry, "materials", None):
+        part_names = [p.name for p in parts]
+        for part_name, spec in entry.materials.items():
+            if part_name not in part_names:
+                raise ctx.error(loc + ("materials", part_name), f"object has no part `{part_name}`"
+                                f"{_suggest(part_name, part_names)}", expected="one of: " + ", ".join(part_names))
+            mat = _material(ctx, loc + ("materials", part_name), spec)
+            parts = [dataclasses.replace(p, material=mat) if p.name == part_name else p for p in parts]
+    name = entry.name or model.name
+    return dataclasses.replace(model, parts=tuple(parts), name=name)
+
+
+def _levels(ctx: _Ctx, recipe: Recipe) -> T.LightingPlan | None:
+    lc = recipe.lighting
+    if lc.levels is None:
+        return None
+    table = DEFAULT_DECADE if lc.levels == "decade" else LADDER_2K if lc.levels == "2k" else lc.levels
+    levels = tuple(T.LightLevel(name, float(lux)) for name, lux in table.items())
+    names = [lv.name for lv in levels]
+    if lc.reference not in names:
+        raise ctx.error(("lighting", "reference"), f"reference level `{lc.reference}` is not a level",
+                        expected="one of: " + ", ".join(names), found=lc.reference)
+    roles = []
+    for gname, group in lc.groups.items():
+        role = group.role or (gname if gname in ROLES else None)
+        if role is None:
+            raise ctx.error(("lighting", "groups", gname), f"group `{gname}` needs a role",
+                            expected="`role: ambient|key|projector` (or name the group ambient, key or projector)")
+        roles.append((gname, role))
+    role_set = {r for _, r in roles}
+    if lc.projector_fraction > 0 and "projector" not in role_set:
+        raise ctx.error(("lighting", "projector_fraction"), "projector_fraction > 0 but no projector group",
+                        expected="a group with role projector, or projector_fraction: 0")
+    if "projector" in role_set and lc.projector_fraction == 0:
+        raise ctx.error(("lighting", "projector_fraction"),
+                        "a projector group is present but projector_fraction is 0, so it would be scaled to 0 lux",
+                        expected="a fraction in (0, 1)")
+    return T.LightingPlan(levels=levels, reference=lc.reference, key_to_ambient_stops=lc.key_to_ambient_stops,
+                          projector_fraction=lc.projector_fraction, group_roles=tuple(roles),
+                          tolerance_ev=recipe.probe.tolerance_ev)
+
+
+def _check_absolute_strengths(ctx: _Ctx, recipe: Recipe) -> None:
+    need = {"point": "intensity_cd", "spot": "intensity_cd", "sun": "irradiance_lux",
+            "directional": "irradiance_lux", "projector": "irradiance_lux", "area": "radiance_nit"}
+    for gname, group in recipe.lighting.groups.items():
+        for i, light in enumerate(group.lights):
+            key = need.get(light.type)
+            if key and getattr(light, key) is None:
+                raise ctx.error(("lighting", "groups", gname, "lights", i, key),
+                                f"with `levels: null` lights render at absolute strength, so a {light.type} "
+                                f"light needs `{key}`", expected=f"{key}: <number>")
+
+
+def _resolve_envmap(ctx: _Ctx, loc: tuple, light: LightConfig) -> tuple[str, str]:
+    from lightlab.assets import envmaps
+
+    if light.map is not None:
+        names = envmaps.builtin_envmap_names()
+        if light.map not in names:
+            raise ctx.error(loc + ("map",), f"unknown builtin envmap `{light.map}`{_suggest(light.map, names)}",
+                            expected="one of: " + ", ".join(names))
+        return str(envmaps.envmap_path(light.map)), f"builtin:{light.map}"
+    path = ctx.path(loc + ("file",), light.file, "envmap file")
+    if path.suffix.lower() != ".exr":
+        raise ctx.error(loc + ("file",), "envmaps must be OpenEXR files (linear float radiance)",
+                        expected="a .exr file", found=path.name)
+    return str(path), f"file:{path.name}"
+
+
+def _resolve_pattern(ctx: _Ctx, loc: tuple, light: LightConfig) -> str | None:
+    from lightlab.lighting.patterns import BUILTIN_PATTERNS, builtin_pattern_path
+
+    if light.pattern is None or light.pattern == "uniform":
+        return None
+    if light.pattern in BUILTIN_PATTERNS:
+        return str(builtin_pattern_path(light.pattern))
+    if "." not in light.pattern:
+        raise ctx.error(loc + ("pattern",), f"unknown pattern `{light.pattern}`"
+                        f"{_suggest(light.pattern, list(BUILTIN_PATTERNS))}",
+                        expected="stripes, dots, checker, uniform, or an image file")
+    return str(ctx.path(loc + ("pattern",), light.pattern, "projector pattern"))
+
+
+def _unit_color(light: LightConfig, rng: np.random.Generator) -> tuple[tuple[float, float, float], float | None]:
+    from lightlab.lighting.photometry import cct_to_linear_rgb, luminance_nit
+
+    cct = None
+    if light.cct_k is not None:
+        cct = draw_uniform(rng, light.cct_k)
+        rgb = np.asarray(cct_to_linear_rgb(cct), dtype=np.float64)
+    elif light.color_rgb is not None:
+        rgb = np.asarray(light.color_rgb, dtype=np.float64)
+        y = float(luminance_nit(rgb))
+        rgb = rgb / y if y > 0 else rgb
+    else:
+        rgb = np.ones(3)
+    return tuple(float(c) for c in rgb), cct
+
+
+def _direction(elev_deg: float, azim_deg: float) -> np.ndarray:
+    e, a = math.radians(elev_deg), math.radians(azim_deg)
+    return np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+
+
+def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.random.Generator,
+                      absolute: bool, resolved: dict) -> tuple[T.LightSpec, ...]:
+    lights = []
+    for gname, group in recipe.lighting.groups.items():
+        for i, lc in enumerate(group.lights):
+            loc = ("lighting", "groups", gname, "lights", i)
+            color, cct = _unit_color(lc, rng)
+            yaw = draw_uniform(rng, lc.yaw_deg)
+            dist = draw_uniform(rng, lc.distance_m)
+            elev = draw_uniform(rng, lc.elevation_deg)
+            azim = draw_uniform(rng, lc.azimuth_deg)
+            towards = _direction(elev, azim)
+            position = target_m + dist * towards
+            name = f"{gname}{i}"
+            common = dict(name=name, group=gname, color_rgb=color, cct_k=cct)
+            if lc.type == "envmap":
+                key = (gname, i, "envmap")
+                if key not in resolved:
+                    resolved[key] = _resolve_envmap(ctx, loc, lc)
+                path, source = resolved[key]
+                spec = T.LightSpec(type="envmap", envmap_path=path, envmap_source=source, yaw_deg=yaw,
+                                   scale=(lc.scale or 1.0) if absolute else 1.0, **common)
+            elif lc.type == "sunsky":
+                spec = T.LightSpec(type="sunsky", sun_direction=tuple(towards), yaw_deg=yaw,
+                                   turbidity=lc.turbidity, ground_albedo=lc.ground_albedo,
+                                   scale=(lc.scale or 1.0) if absolute else 1.0, **common)
+            elif lc.type in ("sun", "directional"):
+                spec = T.LightSpec(type="directional", direction=tuple(-towards),
+                                   irradiance_lux=(lc.irradiance_lux or 1.0) if absolute else 1.0, **common)
+            elif lc.type in ("point", "spot"):
+                spec = T.LightSpec(type=lc.type, position_m=tuple(position), target_m=tuple(target_m),
+                                   intensity_cd=(lc.intensity_cd or 1.0) if absolute else 1.0,
+                                   cutoff_deg=lc.cutoff_deg, beam_width_deg=lc.beam_width_deg, **common)
+            elif lc.type == "projector":
+                key = (gname, i, "pattern")
+                if key not in resolved:
+                    resolved[key] = _resolve_pattern(ctx, loc, lc)
+                spec = T.LightSpec(type="projector", position_m=tuple(position), target_m=tuple(target_m),
+                                   irradiance_lux=(lc.irradiance_lux or 1.0) if absolute else 1.0,
+                                   fov_deg=lc.fov_deg, pattern_path=resolved[key], **common)
+            elif lc.type == "area":
+                spec = T.LightSpec(type="area", position_m=tuple(position), target_m=tuple(target_m),
+                                   radiance_nit=(lc.radiance_nit or 1.0) if absolute else 1.0,
+                                   size_m=tuple(lc.size_m), **common)
+            else:  # pragma: no cover - the schema forbids it
+                raise ctx.error(loc + ("type",), f"unsupported light type {lc.type}")
+            lights.append(spec)
+    return tuple(lights)
+
+
+def _intrinsics(ctx: _Ctx, recipe: Recipe) -> np.ndarray:
+    from lightlab.plan.geometry import intrinsics_from_fov, validate_intrinsics
+
+    cam = recipe.camera
+    if cam.intrinsics is not None:
+        k = cam.intrinsics
+        K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+    else:
+        K = intrinsics_from_fov(cam.width, cam.height, cam.fov_deg if cam.fov_deg is not None else 50.0)
+    try:
+        validate_intrinsics(K, cam.width, cam.height)
+    except LightlabError as exc:
+        for p in exc.problems:
+            p.file, p.where = ctx.file, ctx.where(("camera", "intrinsics"))
+        raise
+    return K
+
+
+def _exposure(ctx: _Ctx, recipe: Recipe, lighting: T.LightingPlan | None) -> T.ExposureSettings:
+    ex = recipe.camera.exposure
+    fixed_level = ex.fixed.ev100_from_level
+    if ex.mode == "fixed" and ex.fixed.ev100 is None:
+        if lighting is None:
+            raise ctx.error(("camera", "exposure", "fixed"),
+                            "fixed exposure without light levels needs an explicit EV100",
+                            expected="camera.exposure.fixed.ev100: <number>, or mode: auto")
+        fixed_level = fixed_level or lighting.reference
+        if fixed_level not in [lv.name for lv in lighting.levels]:
+            raise ctx.error(("camera", "exposure", "fixed", "ev100_from_level"),
+                            f"level `{fixed_level}` is not a level of this recipe",
+                            expected="one of: " + ", ".join(lv.name for lv in lighting.levels))
+    a = ex.auto
+    return T.ExposureSettings(mode=ex.mode, fixed_ev100=ex.fixed.ev100, ev100_from_level=fixed_level,
+                              f_number=a.f_number, t_range_s=tuple(a.t_range_s), iso_range=tuple(a.iso_range),
+                              metering=a.metering, metering_region=a.region, target_key=a.target_key,
+                              bias_ev=a.bias_ev)
+
+
+def _sensor(recipe: Recipe) -> T.SensorSettings:
+    s = recipe.camera.sensor
+    return T.SensorSettings(noise=s.noise, full_well_e=s.full_well_e, read_noise_e=s.read_noise_e,
+                            adc_bits=s.adc_bits, black_level_dn=s.black_level_dn, prnu=s.prnu,
+                            white_balance_rgb=tuple(s.white_balance_rgb), tone=s.tone, glare_eta=s.glare_eta,
+                            glare_p=s.glare_p, vignetting=s.vignetting)
+
+
+def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None) -> T.DatasetPlan:
+    """Resolve a validated recipe into a complete, deterministic plan.
+
+    Layouts, lights and views of scene ``s`` of split ``p`` depend only on
+    (recipe seed, p, s), so plans are identical whatever subset is rendered.
+    """
+    from lightlab.plan.placement import place_objects, stable_poses
+    from lightlab.plan.views import sample_views
+
+    ctx = _Ctx(recipe_path)
+    lighting = _levels(ctx, recipe)
+    if lighting is None:
+        _check_absolute_strengths(ctx, recipe)
+    K = _intrinsics(ctx, recipe)
+    W, H = recipe.camera.width, recipe.camera.height
+
+    models = tuple(_load_object(ctx, ("objects", i), entry, obj_id=i + 1) for i, entry in enumerate(recipe.objects))
+    distractor_models = []
+    for i, entry in enumerate(recipe.distractors):
+        if entry.count == 0:
+            continue
+        m = _load_object(ctx, ("distractors", i), entry, obj_id=0)
+        distractor_models.append((m, entry.count))
+
+    has_glass = any(p.material.kind == "dielectric" for m in models for p in m.parts)
+    if has_glass and recipe.render.max_depth < 8:
+        warnings.warn(f"{recipe_path}: render.max_depth = {recipe.render.max_depth} is too low for glass "
+                      "(use >= 8); glass will render dark", stacklevel=2)
+
+    poses_cache: dict[int, list] = {}
+
+    def poses_of(model: T.ObjectModel):
+        key = id(model)
+        if key not in poses_cache:
+            v = model.merged_vertices_m()
+            _, f = model.merged_mesh_mm()
+            poses_cache[key] = stable_poses(v, f)
+        return poses_cache[key]
+
+    placed_types: list[tuple[T.ObjectModel, bool]] = []
+    for model, entry in zip(models, recipe.objects):
+        placed_types += [(model, True)] * entry.count
+    for model, count in distractor_models:
+        placed_types += [(model, False)] * count
+
+    table = None
+    if recipe.scene.table is not None:
+        table = T.SupportSpec(size_m=recipe.scene.table.size_m,
+                              material=_material(ctx, ("scene", "table", "material"), recipe.scene.table.material))
+    resolved_files: dict = {}
+    scenes = []
+    absolute = lighting is None
+    for split, split_cfg in recipe.splits.items():
+        for scene_id in range(split_cfg.scenes):
+            rng = unit_rng(recipe.seed, split, scene_id)
+            objs = [(m.merged_vertices_m(), m.merged_mesh_mm()[1], poses_of(m)) for m, _ in placed_types]
+            try:
+                placements = place_objects(objs, tuple(recipe.scene.placement_area_m), rng,
+                                           min_gap_m=recipe.scene.min_gap_m)
+            except LightlabError as exc:
+                for p in exc.problems:
+                    p.file, p.where = ctx.file, p.where or ctx.where(("scene", "placement_area_m"))
+                raise
+            instances, gt = [], 0
+            for (model, annotated), (R, t) in zip(placed_types, placements):
+                instances.append(T.Instance(model=model, R_m2w=np.asarray(R, float), t_m2w_m=np.asarray(t, float),
+                                            gt_id=gt if annotated else -1))
+                gt += int(annotated)
+            centres = []
+            for inst in instances:
+                if inst.annotated:
+                    v = inst.model.merged_vertices_m()
+                    c = 0.5 * (v.min(0) + v.max(0))
+                    centres.append(inst.R_m2w @ c + inst.t_m2w_m)
+            target = np.mean(centres, axis=0)
+            lights = _lights_for_scene(ctx, recipe, target, rng, absolute, resolved_files)
+            vc = recipe.camera.views
+            sampled = sample_views(split_cfg.images_per_scene, target, rng, distance_m=vc.distance_m,
+                                   elevation_deg=vc.elevation_deg, azimuth_deg=vc.azimuth_deg,
+                                   roll_deg=vc.roll_deg, look_at_jitter_m=vc.look_at_jitter_m)
+            views = []
+            for im_id, item in enumerate(sampled):
+                R_w2c, t_w2c = item[0], item[1]
+                views.append(T.ViewSpec(im_id=im_id, K=K, width=W, height=H, R_w2c=np.asarray(R_w2c, float),
+                                        t_w2c_m=np.asarray(t_w2c, float), render_seed=draw_seed(rng),
+                                        noise_seed=draw_seed(rng)))
+            scenes.append(T.SceneSpec(split=split, scene_id=scene_id, instances=tuple(instances), support=table,
+                                      lights=lights, views=tuple(views), probe_position_m=target))
+
+    r = recipe.render
+    return T.DatasetPlan(
+        name=recipe.name, seed=recipe.seed, recipe_path=str(recipe_path),
+        recipe_given=recipe_given if recipe_given is not None else {},
+        recipe_resolved=recipe.model_dump(mode="json"), models=models, scenes=tuple(scenes),
+        width=W, height=H, K=K,
+        render=T.RenderSettings(variant=r.variant, spp=r.spp, max_depth=r.max_depth, rfilter=r.rfilter),
+        probe=T.ProbeSpec(radius_m=recipe.probe.radius_m, spp=recipe.probe.spp,
+                          tolerance_ev=recipe.probe.tolerance_ev, hide_objects=recipe.probe.hide_objects),
+        lighting=lighting, exposure=_exposure(ctx, recipe, lighting), sensor=_sensor(recipe),
+        output=T.OutputSettings(delta_mm=recipe.output.delta_mm, depth_scale=recipe.output.depth_scale,
+                                write_exr=recipe.output.write_exr, write_coco=recipe.output.write_coco),
+    )
+
+
+def plan_from_file(recipe_path: str | Path, overrides: dict | None = None) -> T.DatasetPlan:
+    """Load, validate and plan a recipe file (raises RecipeError, exit code 2)."""
+    recipe, raw = load_recipe(recipe_path, overrides)
+    return build_plan(recipe, str(recipe_path), raw)

@@ -1,0 +1,361 @@
+"""The validated plan: pure data that every later stage reads.
+
+Data flows one way: recipe -> :class:`DatasetPlan` -> scene -> light-group
+renders -> camera/sensor -> writers. Nothing here imports Mitsuba or torch.
+
+Frames and units (fixed across lightlab):
+- **World**: right-handed, Z up, metres; the support surface is the plane z = 0.
+- **Model**: the object's own frame, origin at its bbox centre, metres here
+  (BOP's millimetre models are written from the same vertices x 1000).
+- **Camera**: OpenCV (+X right, +Y down, +Z forward). Conversion to Mitsuba's
+  camera frame happens in exactly one place, :mod:`lightlab.render.frames`.
+- Pixel centres are at integer coordinates (OpenCV), so a centred principal
+  point is ``cx = W/2 - 0.5``.
+- Photometry: rendered linear luminance Y = 1 means 1 cd/m^2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+MaterialKind = Literal["diffuse", "plastic", "conductor", "dielectric", "principled"]
+LightType = Literal["envmap", "sunsky", "point", "spot", "directional", "projector", "area"]
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    """A resolved material (preset names already expanded to parameters).
+
+    - ``diffuse``: ``base_color_rgb`` (linear albedo).
+    - ``plastic``: ``base_color_rgb`` diffuse albedo, ``ior``, ``alpha``
+      (GGX roughness; 0 = smooth ``plastic``).
+    - ``conductor``: ``conductor`` (Mitsuba preset, e.g. ``"Al"``, ``"Cr"``) or
+      explicit ``eta_rgb``/``k_rgb``; ``alpha`` or anisotropic ``alpha_u``/``alpha_v``
+      (brushed metal); ``alpha == 0`` is a perfect polish.
+    - ``dielectric``: ``ior`` (interior), ``alpha`` (0 = smooth glass, > 0 frosted).
+    - ``principled``: ``base_color_rgb``, ``roughness``, ``metallic``, ``specular``.
+    ``approximates`` names what a preset stands in for (e.g. "stainless steel ~ Cr").
+    """
+
+    kind: MaterialKind
+    name: str = "custom"
+    base_color_rgb: tuple[float, float, float] = (0.5, 0.5, 0.5)
+    alpha: float = 0.0
+    alpha_u: float | None = None
+    alpha_v: float | None = None
+    ior: float = 1.5
+    conductor: str | None = None
+    eta_rgb: tuple[float, float, float] | None = None
+    k_rgb: tuple[float, float, float] | None = None
+    roughness: float = 0.5
+    metallic: float = 0.0
+    specular: float = 0.5
+    approximates: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PartSpec:
+    """One single-material piece of an object, in the object's model frame (m)."""
+
+    name: str
+    vertices_m: np.ndarray  # (N, 3) float64
+    faces: np.ndarray  # (M, 3) int64
+    material: MaterialSpec
+    vertex_normals: np.ndarray | None = None  # (N, 3) or None for flat shading
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectModel:
+    """An object of the dataset: its parts and its BOP metadata.
+
+    ``obj_id`` is the BOP id (>= 1) for annotated objects; distractors have
+    ``obj_id = 0`` and are never written to ``models/``.
+    Symmetries are in BOP's convention (mm, row-major 4x4 / axis+offset).
+    """
+
+    obj_id: int
+    name: str
+    parts: tuple[PartSpec, ...]
+    symmetries_discrete: tuple[tuple[float, ...], ...] = ()
+    symmetries_continuous: tuple[dict, ...] = ()
+    source: str = ""  # "builtin:knife" or a file path
+    # Shift (mm) added to the source file's coordinates to put the origin at the bbox centre.
+    recentre_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def merged_vertices_m(self) -> np.ndarray:
+        return np.concatenate([p.vertices_m for p in self.parts], axis=0)
+
+    def merged_mesh_mm(self) -> tuple[np.ndarray, np.ndarray]:
+        """All parts as one triangle mesh in millimetres (for ``models/``)."""
+        verts, faces, off = [], [], 0
+        for p in self.parts:
+            verts.append(p.vertices_m * 1000.0)
+            faces.append(p.faces + off)
+            off += len(p.vertices_m)
+        return np.concatenate(verts), np.concatenate(faces)
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """One placed copy of an object. ``R_m2w``/``t_m2w_m`` map model -> world (m).
+
+    ``gt_id`` is the index among the scene's *annotated* instances (the order of
+    ``scene_gt.json``), or -1 for distractors and clutter.
+    """
+
+    model: ObjectModel
+    R_m2w: np.ndarray  # (3, 3)
+    t_m2w_m: np.ndarray  # (3,)
+    gt_id: int = -1
+
+    @property
+    def annotated(self) -> bool:
+        return self.gt_id >= 0
+
+
+@dataclass(frozen=True)
+class SupportSpec:
+    """The support surface: a square plane at z = 0 of side ``size_m``."""
+
+    size_m: float
+    material: MaterialSpec
+
+
+@dataclass(frozen=True, eq=False)
+class LightSpec:
+    """One emitter at *unit* strength. Every emitter belongs to a light group;
+    each group is rendered once and scaled afterwards (light transport is linear).
+
+    Unit strength by type (Y = 1 <=> 1 cd/m^2):
+    - ``point``/``spot``: ``intensity_cd`` (on-axis for spot).
+    - ``directional``: ``irradiance_lux`` on a plane facing it; ``direction`` is the
+      direction of travel.
+    - ``envmap``: radiance multiplier ``scale`` on the map (the maps are in cd/m^2).
+    - ``sunsky``: ``scale`` multiplies both sun and sky in cd/m^2 (the 72 910 factor
+      is applied in the renderer); ``sun_direction`` points towards the sun.
+    - ``projector``: ``irradiance_lux`` at 1 m on axis.
+    - ``area``: ``radiance_nit`` of a rectangle of ``size_m`` facing ``target_m``.
+    ``color_rgb`` is linear Rec.709 with luminance 1 (from a CCT or given).
+    """
+
+    name: str
+    group: str
+    type: LightType
+    color_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    position_m: tuple[float, float, float] | None = None
+    target_m: tuple[float, float, float] | None = None
+    intensity_cd: float = 1.0
+    irradiance_lux: float = 1.0
+    radiance_nit: float = 1.0
+    scale: float = 1.0
+    direction: tuple[float, float, float] | None = None
+    envmap_path: str | None = None
+    envmap_source: str = ""  # "builtin:studio" or "file:<path>", for the record
+    yaw_deg: float = 0.0
+    cutoff_deg: float = 20.0
+    beam_width_deg: float | None = None
+    fov_deg: float = 30.0
+    pattern_path: str | None = None  # projector texture (PNG/EXR), None = uniform
+    size_m: tuple[float, float] = (0.3, 0.3)
+    sun_direction: tuple[float, float, float] | None = None
+    turbidity: float = 3.0
+    ground_albedo: float = 0.3
+    cct_k: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ViewSpec:
+    """One camera view of a scene. Intrinsics are OpenCV (px); extrinsics map
+    world -> camera in OpenCV axes (``t`` in metres)."""
+
+    im_id: int
+    K: np.ndarray  # (3, 3)
+    width: int
+    height: int
+    R_w2c: np.ndarray  # (3, 3)
+    t_w2c_m: np.ndarray  # (3,)
+    render_seed: int  # Mitsuba sampler seed, < 2**32, shared by all light groups
+    noise_seed: int  # sensor-noise seed, < 2**32
+
+    @property
+    def camera_center_m(self) -> np.ndarray:
+        return -self.R_w2c.T @ self.t_w2c_m
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    """The calibration probe: a white Lambertian disk at ``position`` facing the
+    camera; E = pi * Y. ``hide_objects`` removes the objects while probing."""
+
+    radius_m: float = 0.01
+    spp: int = 1024
+    tolerance_ev: float = 0.05
+    hide_objects: bool = True
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    variant: str = "auto"  # resolved to a concrete variant by lightlab.render.variants
+    spp: int = 16
+    max_depth: int = 12
+    rfilter: str = "gaussian"
+    integrator: str = "path"
+
+
+@dataclass(frozen=True, eq=False)
+class SceneSpec:
+    """Everything needed to render one BOP scene (one ``scene_id``) and its views.
+
+    The Mitsuba scene is built once from this and reused for every view.
+    ``probe_position_m`` is where the light level is measured (the centroid of
+    the annotated objects).
+    """
+
+    split: str  # base split name, e.g. "test" or "train"
+    scene_id: int
+    instances: tuple[Instance, ...]
+    support: SupportSpec | None
+    lights: tuple[LightSpec, ...]
+    views: tuple[ViewSpec, ...]
+    probe_position_m: np.ndarray
+
+    @property
+    def annotated(self) -> tuple[Instance, ...]:
+        return tuple(sorted((i for i in self.instances if i.annotated), key=lambda i: i.gt_id))
+
+    @property
+    def light_groups(self) -> tuple[str, ...]:
+        seen: list[str] = []
+        for light in self.lights:
+            if light.group not in seen:
+                seen.append(light.group)
+        return tuple(seen)
+
+    @property
+    def unit_id(self) -> str:
+        return f"{self.split}/{self.scene_id:06d}"
+
+
+@dataclass(frozen=True)
+class LightLevel:
+    """A light level: the total illuminance at the probe, in lux."""
+
+    name: str  # "L1".."L5" or any [A-Za-z0-9]+ (it becomes a BOP split type)
+    illuminance_lux: float
+
+    @property
+    def ev100(self) -> float:
+        """Incident-meter EV100 for this illuminance: E = 2.5 * 2^EV100 (C = 250)."""
+        return float(np.log2(0.4 * self.illuminance_lux))
+
+
+@dataclass(frozen=True)
+class LightingPlan:
+    """The photometric sweep. ``group_roles`` maps each light group to its role
+    (``ambient``, ``key`` or ``projector``); the total level E splits as
+    E_proj = f_p E, then the rest by the key-to-ambient ratio 2^R:
+    E_key = E' 2^R / (1 + 2^R), E_amb = E' / (1 + 2^R)."""
+
+    levels: tuple[LightLevel, ...]
+    reference: str
+    key_to_ambient_stops: float
+    projector_fraction: float
+    group_roles: tuple[tuple[str, str], ...]  # ((group, role), ...)
+    tolerance_ev: float = 0.05
+
+    def level(self, name: str) -> LightLevel:
+        for lv in self.levels:
+            if lv.name == name:
+                return lv
+        raise KeyError(name)
+
+    @property
+    def reference_level(self) -> LightLevel:
+        return self.level(self.reference)
+
+
+@dataclass(frozen=True)
+class ExposureSettings:
+    """Camera exposure policy.
+
+    - ``fixed``: EV100 set once, from ``fixed_ev100`` or the incident-meter value of
+      ``ev100_from_level`` (EV100 = log2(0.4 E)), identical for every image.
+    - ``auto``: per image, meter the key luminance (``metering_region``: ``average``
+      log-average, ``center`` weighted, or ``object`` inside the visible masks) and
+      choose EV100 by ``metering`` (``iso``: EV100 = log2(8 L_key), K = 12.5; or
+      ``target_key``: place L_key at ``target_key`` of saturation), plus ``bias_ev``;
+      then spend exposure time in ``t_range_s`` first, then gain within ``iso_range``.
+    Saturation luminance is L_sat = 1.2 * 2^EV100 cd/m^2 (ISO 12232 saturation speed).
+    """
+
+    mode: Literal["fixed", "auto"] = "fixed"
+    fixed_ev100: float | None = None
+    ev100_from_level: str | None = None
+    f_number: float = 2.0
+    t_range_s: tuple[float, float] = (2.0e-5, 0.033)
+    iso_range: tuple[float, float] = (100.0, 6400.0)
+    metering: Literal["iso", "target_key"] = "iso"
+    metering_region: Literal["average", "center", "object"] = "average"
+    target_key: float = 0.18
+    bias_ev: float = 0.0
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """Sensor and output pipeline (see ``lighting-and-sensor.md`` section 6)."""
+
+    noise: bool = True
+    full_well_e: float = 10000.0
+    read_noise_e: float = 2.5
+    post_gain_noise: float = 0.0  # sigma_q, in units of full scale
+    adc_bits: int = 12
+    black_level_dn: int = 256
+    prnu: float = 0.005
+    white_balance_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    tone: Literal["srgb", "smoothstep", "reinhard", "linear"] = "srgb"
+    glare_eta: float = 0.0
+    glare_p: float = 2.5
+    vignetting: Literal["none", "cos4"] = "none"
+
+
+@dataclass(frozen=True)
+class OutputSettings:
+    delta_mm: float = 15.0
+    depth_scale: float = 0.1  # mm per depth-PNG unit
+    write_exr: bool = False
+    write_coco: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class DatasetPlan:
+    """The whole validated plan for one dataset.
+
+    Output split folders: with a lighting plan, ``{scene.split}_{level.name}`` for
+    every level (identical geometry across levels); without one, ``{scene.split}``
+    rendered at the lights' absolute strengths.
+    """
+
+    name: str
+    seed: int
+    recipe_path: str
+    recipe_given: dict
+    recipe_resolved: dict
+    models: tuple[ObjectModel, ...]  # annotated objects, by obj_id
+    scenes: tuple[SceneSpec, ...]
+    width: int
+    height: int
+    K: np.ndarray
+    render: RenderSettings
+    probe: ProbeSpec
+    lighting: LightingPlan | None
+    exposure: ExposureSettings
+    sensor: SensorSettings
+    output: OutputSettings = field(default_factory=OutputSettings)
+
+    def split_names(self, base_split: str) -> list[str]:
+        if self.lighting is None:
+            return [base_split]
+        return [f"{base_split}_{lv.name}" for lv in self.lighting.levels]

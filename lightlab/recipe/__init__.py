@@ -1,0 +1,1 @@
+"""Recipe YAML: schema, loading and validation (no Mitsuba, no rendering)."""

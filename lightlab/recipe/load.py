@@ -1,0 +1,223 @@
+"""Load a recipe YAML and turn every problem into a located, readable error.
+
+Errors name the file, the line, the YAML path (``objects[2].material.roughness``),
+what was expected and what was found; unknown keys get a "did you mean" from
+the valid keys at that place.
+"""
+
+from __future__ import annotations
+
+import difflib
+import typing
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from lightlab.errors import Problem, RecipeError
+from lightlab.recipe.schema import Recipe
+
+
+def yaml_path(loc: tuple) -> str:
+    """``('objects', 2, 'material')`` -> ``objects[2].material``."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _line_index(text: str) -> dict[tuple, int]:
+    """Map YAML paths to 1-based line numbers, from the composed node tree."""
+    lines: dict[tuple, int] = {}
+    try:
+        root = yaml.compose(text)
+    except yaml.YAMLError:
+        return lines
+
+    def walk(node, path):
+        lines.setdefault(path, node.start_mark.line + 1)
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                key = k.value
+                lines[path + (key,)] = k.start_mark.line + 1
+                walk(v, path + (key,))
+                lines.setdefault(path + (key,), v.start_mark.line + 1)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                walk(v, path + (i,))
+
+    if root is not None:
+        walk(root, ())
+    return lines
+
+
+def _unwrap(tp):
+    """Yield the BaseModel classes reachable from a type annotation."""
+    origin = typing.get_origin(tp)
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        yield tp
+        return
+    for arg in typing.get_args(tp) or ():
+        yield from _unwrap(arg)
+    if origin is typing.Annotated:
+        return
+
+
+def _models_at(loc: tuple) -> list[type[BaseModel]]:
+    """The model classes that could describe the object at ``loc``."""
+    current: list[type[BaseModel]] = [Recipe]
+    for part in loc:
+        nxt: list[type[BaseModel]] = []
+        for cls in current:
+            if isinstance(part, str) and part in cls.model_fields:
+                ann = cls.model_fields[part].annotation
+                nxt.extend(_unwrap(ann))
+            else:
+                # list index or dict key: stay on the element models
+                nxt.append(cls)
+        # an int/str container key keeps the element type found for the field
+        current = [c for c in nxt if isinstance(c, type)] or current
+        if isinstance(part, (int,)):
+            continue
+    return current
+
+
+def _valid_keys(loc: tuple) -> list[str]:
+    keys: list[str] = []
+    for cls in _models_at(loc):
+        keys.extend(k for k in cls.model_fields if k not in keys)
+    return keys
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _clean_loc(loc: tuple) -> tuple:
+    # pydantic inserts union branch names ("LightConfig", "str", "tuple[...]") into loc
+    out = []
+    for part in loc:
+        if isinstance(part, str) and (part[:1].isupper() or "[" in part or part in
+                                      ("str", "int", "float", "dict", "list", "bool", "literal")):
+            continue
+        if isinstance(part, str) and part.startswith(("function-", "literal[")):
+            continue
+        out.append(part)
+    return tuple(out)
+
+
+def _shorthand_groups(raw: dict) -> set[str]:
+    groups = ((raw.get("lighting") or {}).get("groups") or {}) if isinstance(raw, dict) else {}
+    if not isinstance(groups, dict):
+        return set()
+    return {k for k, g in groups.items() if isinstance(g, dict) and "lights" not in g and "role" not in g}
+
+
+def _user_loc(loc: tuple, shorthand: set[str]) -> tuple:
+    # map lighting.groups.key.lights[0].x back to lighting.groups.key.x for one-light groups
+    if len(loc) >= 5 and loc[:2] == ("lighting", "groups") and loc[2] in shorthand and loc[3] == "lights":
+        return loc[:3] + loc[5:]
+    return loc
+
+
+def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple, int],
+                             raw: dict | None = None) -> list[Problem]:
+    """Turn pydantic errors into located :class:`Problem` s (deduplicated)."""
+    problems: list[Problem] = []
+    seen = set()
+    shorthand = _shorthand_groups(raw or {})
+    for e in err.errors(include_url=False):
+        model_loc = _clean_loc(tuple(e["loc"]))
+        loc = _user_loc(model_loc, shorthand)
+        etype = e["type"]
+        if etype == "extra_forbidden":
+            key = loc[-1] if loc else "?"
+            valid = _valid_keys(model_loc[:-1])
+            guess = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.5)
+            hint = f"; did you mean `{guess[0]}`?" if guess else ""
+            message = f"unknown key `{key}`{hint}"
+            expected = "one of: " + ", ".join(valid) if valid else None
+            found = None
+        elif etype == "missing":
+            message = "required key is missing"
+            expected, found = f"`{loc[-1]}`" if loc else None, None
+        else:
+            msg = e["msg"]
+            if msg.startswith("Value error, "):
+                msg = msg[len("Value error, "):]
+            message = msg
+            expected = None
+            found = _describe(e.get("input")) if "input" in e and etype != "value_error" else None
+        line = None
+        for cut in range(len(loc), -1, -1):
+            if loc[:cut] in lines:
+                line = lines[loc[:cut]]
+                break
+        where = yaml_path(loc) + (f" (line {line})" if line else "")
+        sig = (where, message)
+        if sig in seen:
+            continue
+        seen.add(sig)
+        problems.append(Problem(message, file=file, where=where, expected=expected, found=found))
+    # union errors repeat one problem per branch; keep the most specific few
+    return problems[:12]
+
+
+def read_recipe_text(path: str | Path) -> tuple[dict, str]:
+    path = Path(path)
+    if not path.is_file():
+        raise RecipeError(f"recipe file not found", file=str(path), expected="a YAML file")
+    text = path.read_text(encoding="utf-8")
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else None
+        raise RecipeError(f"not valid YAML: {getattr(exc, 'problem', exc)}", file=str(path), where=where)
+    if not isinstance(raw, dict):
+        raise RecipeError("a recipe must be a YAML mapping (key: value) at the top level",
+                          file=str(path), found=type(raw).__name__)
+    return raw, text
+
+
+def load_recipe(path: str | Path, overrides: dict | None = None) -> tuple[Recipe, dict]:
+    """Read and validate a recipe. Returns (validated recipe, the raw mapping as given).
+
+    ``overrides`` are dotted paths (``render.spp``) applied to the raw mapping
+    before validation, so CLI overrides are validated like the file.
+    """
+    raw, text = read_recipe_text(path)
+    data = _deep_copy(raw)
+    for dotted, value in (overrides or {}).items():
+        _set_dotted(data, dotted, value)
+    lines = _line_index(text)
+    try:
+        recipe = Recipe.model_validate(data)
+    except ValidationError as err:
+        raise RecipeError(problems_from_validation(err, str(path), lines, data)) from None
+    return recipe, raw
+
+
+def _deep_copy(obj):
+    import copy
+    return copy.deepcopy(obj)
+
+
+def _set_dotted(data: dict, dotted: str, value) -> None:
+    parts = dotted.split(".")
+    node = data
+    for p in parts[:-1]:
+        if not isinstance(node.get(p), dict):
+            node[p] = {}
+        node = node[p]
+    node[parts[-1]] = value
+
+
+def recipe_line_index(path: str | Path) -> dict[tuple, int]:
+    """Line numbers for YAML paths of a recipe file (for later, semantic errors)."""
+    return _line_index(Path(path).read_text(encoding="utf-8"))

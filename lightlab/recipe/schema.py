@@ -1,0 +1,361 @@
+"""The recipe schema (pydantic v2): what a recipe YAML may say.
+
+Units are in the field names: ``_m`` metres, ``_deg`` degrees, ``_lux``, ``_cd``
+(candela), ``_nit`` (cd/m^2), ``_k`` (kelvin). A "range" field takes either a
+number or ``[min, max]``; a value is drawn uniformly per scene (lights) or per
+view (camera) from the work unit's seeded generator.
+
+``lightlab schema`` prints the JSON Schema generated from these classes.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Number = Union[float, int]
+
+
+def _as_range(v: Any) -> Any:
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return (float(v), float(v))
+    return v
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+RangeT = Annotated[tuple[float, float], Field(description="a number, or [min, max]")]
+
+
+def _is_range_field(field) -> bool:
+    return field is not None and str(field.annotation).startswith("tuple[float, float]")
+
+
+class _WithRanges(_Strict):
+    """Models whose ``tuple[float, float]`` fields accept ``x`` or ``[min, max]``."""
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _ranges(cls, v, info):
+        if _is_range_field(cls.model_fields.get(info.field_name)):
+            v = _as_range(v)
+            if isinstance(v, list):
+                v = tuple(v)
+        return v
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _ordered(cls, v, info):
+        if _is_range_field(cls.model_fields.get(info.field_name)) and v is not None and v[0] > v[1]:
+            raise ValueError(f"range [min, max] has min > max: [{v[0]}, {v[1]}]")
+        return v
+
+
+MaterialRef = Union[str, dict]
+
+
+class SplitConfig(_Strict):
+    """How many scenes and images a split holds."""
+
+    scenes: int = Field(ge=0, le=100000, description="number of scenes (BOP scene folders)")
+    images_per_scene: int = Field(ge=1, le=10000, description="camera views per scene")
+
+
+class ObjectEntry(_Strict):
+    """An annotated object type. Give exactly one of ``builtin`` or ``mesh``."""
+
+    builtin: str | None = Field(None, description="name in lightlab's object library (see `lightlab objects`)")
+    mesh: str | None = Field(None, description="mesh file trimesh reads (PLY, OBJ, GLB, STL), relative to the recipe")
+    unit: Literal["m", "mm"] | None = Field(None, description="length unit of the mesh file (required with mesh)")
+    name: str | None = Field(None, description="display name (defaults to the builtin name or file stem)")
+    count: int = Field(1, ge=1, le=20, description="instances of this object per scene")
+    material: MaterialRef | None = Field(None, description="material for every part (preset name or parameters)")
+    materials: dict[str, MaterialRef] | None = Field(
+        None, description="per-part materials, keyed by part name (multi-part objects)")
+    symmetries_continuous: list[dict] | None = Field(
+        None, description="BOP continuous symmetries [{axis: [x,y,z], offset: [x,y,z] mm}] (mesh files)")
+    symmetries_discrete: list[list[float]] | None = Field(
+        None, description="BOP discrete symmetries: 16-float row-major 4x4, translation in mm (mesh files)")
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.builtin is None) == (self.mesh is None):
+            raise ValueError("give exactly one of `builtin` (a library object name) or `mesh` (a file path)")
+        if self.mesh is not None and self.unit is None:
+            raise ValueError("a mesh file needs `unit: m` or `unit: mm` (lightlab will not guess the scale)")
+        if self.material is not None and self.materials is not None:
+            raise ValueError("give `material` (all parts) or `materials` (per part), not both")
+        return self
+
+
+class DistractorEntry(_Strict):
+    """Unannotated clutter: rendered and occluding, never in scene_gt."""
+
+    builtin: str | None = None
+    mesh: str | None = None
+    unit: Literal["m", "mm"] | None = None
+    count: int = Field(1, ge=0, le=50)
+    material: MaterialRef | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.builtin is None) == (self.mesh is None):
+            raise ValueError("give exactly one of `builtin` or `mesh`")
+        if self.mesh is not None and self.unit is None:
+            raise ValueError("a mesh file needs `unit: m` or `unit: mm`")
+        return self
+
+
+class TableConfig(_Strict):
+    size_m: float = Field(1.2, gt=0.05, le=50.0, description="side of the square support plane")
+    material: MaterialRef = Field("table_grey", description="material preset or parameters")
+
+
+class SceneConfig(_Strict):
+    table: TableConfig | None = Field(default_factory=TableConfig, description="support surface; null for none")
+    placement_area_m: tuple[float, float] = Field(
+        (0.15, 0.15), description="half-extents [x, y] of the area objects are placed in")
+    min_gap_m: float = Field(0.005, ge=0.0, le=1.0, description="minimum gap between object footprints")
+
+    @field_validator("placement_area_m", mode="before")
+    @classmethod
+    def _area(cls, v):
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return (float(v), float(v))
+        return v
+
+
+class IntrinsicsConfig(_Strict):
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+
+
+class ViewsConfig(_WithRanges):
+    distance_m: tuple[float, float] = Field((0.45, 0.7), description="camera distance to the look-at point")
+    elevation_deg: tuple[float, float] = Field((25.0, 65.0), description="above the table plane (90 = top-down)")
+    azimuth_deg: tuple[float, float] = Field((0.0, 360.0))
+    roll_deg: tuple[float, float] = Field((-10.0, 10.0), description="in-plane rotation about the optical axis")
+    look_at_jitter_m: float = Field(0.01, ge=0.0, le=1.0, description="radius of the look-at jitter ball")
+
+
+class FixedExposureConfig(_Strict):
+    ev100: float | None = Field(None, ge=-10, le=25, description="explicit EV100")
+    ev100_from_level: str | None = Field(None, description="meter once at this level (default: the reference level)")
+
+
+class AutoExposureConfig(_Strict):
+    metering: Literal["iso", "target_key"] = "iso"
+    region: Literal["average", "center", "object"] = "average"
+    target_key: float = Field(0.18, gt=0, lt=1)
+    bias_ev: float = Field(0.0, ge=-10, le=10)
+    t_range_s: tuple[float, float] = (2.0e-5, 0.033)
+    iso_range: tuple[float, float] = (100.0, 6400.0)
+    f_number: float = Field(2.0, gt=0.5, le=64)
+
+
+class ExposureConfig(_Strict):
+    mode: Literal["fixed", "auto"] = Field("fixed", description="fixed: metered once at the reference level")
+    fixed: FixedExposureConfig = Field(default_factory=FixedExposureConfig)
+    auto: AutoExposureConfig = Field(default_factory=AutoExposureConfig)
+
+
+class SensorConfig(_Strict):
+    noise: bool = Field(True, description="Poisson-Gaussian sensor noise on/off")
+    full_well_e: float = Field(10000.0, gt=10, le=1e7)
+    read_noise_e: float = Field(2.5, ge=0, le=1000)
+    adc_bits: int = Field(12, ge=8, le=16)
+    black_level_dn: int = Field(256, ge=0, le=4096)
+    prnu: float = Field(0.005, ge=0, le=0.2)
+    white_balance_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    tone: Literal["srgb", "smoothstep", "reinhard", "linear"] = "srgb"
+    glare_eta: float = Field(0.0, ge=0, le=0.5)
+    glare_p: float = Field(2.5, gt=0, le=10)
+    vignetting: Literal["none", "cos4"] = "none"
+
+
+class CameraConfig(_Strict):
+    width: int = Field(640, ge=8, le=8192)
+    height: int = Field(480, ge=8, le=8192)
+    fov_deg: float | None = Field(None, gt=1, lt=170, description="horizontal field of view (or give intrinsics)")
+    intrinsics: IntrinsicsConfig | None = None
+    views: ViewsConfig = Field(default_factory=ViewsConfig)
+    exposure: ExposureConfig = Field(default_factory=ExposureConfig)
+    sensor: SensorConfig = Field(default_factory=SensorConfig)
+
+    @model_validator(mode="after")
+    def _k(self):
+        if self.fov_deg is not None and self.intrinsics is not None:
+            raise ValueError("give `fov_deg` or `intrinsics`, not both")
+        return self
+
+
+LIGHT_TYPES = ("envmap", "sunsky", "sun", "point", "spot", "directional", "projector", "area")
+
+
+class LightConfig(_WithRanges):
+    """One emitter. Placement ranges are drawn per scene around the objects."""
+
+    type: Literal["envmap", "sunsky", "sun", "point", "spot", "directional", "projector", "area"]
+    # envmap
+    map: str | None = Field(None, description="envmap: builtin map name (studio, overcast, sunsky, dimroom)")
+    file: str | None = Field(None, description="envmap: an equirectangular EXR file, relative to the recipe")
+    yaw_deg: tuple[float, float] = Field((0.0, 360.0), description="envmap/sunsky rotation about world Z")
+    # placement (point, spot, projector, area, sun/directional/sunsky use elevation+azimuth only)
+    distance_m: tuple[float, float] = Field((1.0, 1.5), description="distance from the objects")
+    elevation_deg: tuple[float, float] = Field((30.0, 70.0))
+    azimuth_deg: tuple[float, float] = Field((0.0, 360.0))
+    # strength when the recipe has no `levels` (absolute mode); with levels it is calibrated
+    intensity_cd: float | None = Field(None, gt=0, description="point/spot on-axis intensity")
+    irradiance_lux: float | None = Field(None, gt=0, description="sun/directional/projector (at 1 m)")
+    radiance_nit: float | None = Field(None, gt=0, description="area light radiance")
+    scale: float | None = Field(None, gt=0, description="envmap/sunsky radiance multiplier")
+    # colour
+    cct_k: tuple[float, float] | None = Field(None, description="correlated colour temperature (lamps), K")
+    color_rgb: tuple[float, float, float] | None = Field(None, description="linear RGB (normalised to Y = 1)")
+    # shapes of the beam
+    cutoff_deg: float = Field(25.0, gt=0.5, lt=90)
+    beam_width_deg: float | None = Field(None, gt=0.1, lt=90)
+    fov_deg: float = Field(30.0, gt=1, lt=170, description="projector field of view")
+    pattern: str | None = Field(None, description="projector: stripes | dots | checker | a PNG/EXR file")
+    size_m: tuple[float, float] = Field((0.3, 0.3), description="area light rectangle size")
+    turbidity: float = Field(3.0, ge=1, le=10)
+    ground_albedo: float = Field(0.3, ge=0, le=1)
+
+    @field_validator("cct_k", mode="before")
+    @classmethod
+    def _cct(cls, v):
+        return tuple(v) if isinstance(v, list) else _as_range(v)
+
+    @model_validator(mode="after")
+    def _type_fields(self):
+        if self.type == "envmap":
+            if (self.map is None) == (self.file is None):
+                raise ValueError("an envmap needs exactly one of `map` (builtin name) or `file` (EXR path)")
+        elif self.map is not None or self.file is not None:
+            raise ValueError(f"`map`/`file` only apply to type envmap, not {self.type}")
+        if self.pattern is not None and self.type != "projector":
+            raise ValueError("`pattern` only applies to type projector")
+        if self.cct_k is not None:
+            lo, hi = self.cct_k
+            if lo > hi or lo < 1667 or hi > 25000:
+                raise ValueError(f"cct_k must lie in [1667, 25000] K (Kang 2002), found [{lo}, {hi}]")
+        return self
+
+
+ROLES = ("ambient", "key", "projector")
+
+
+class GroupConfig(_Strict):
+    """A light group: rendered once at unit scale, scaled per level afterwards."""
+
+    role: Literal["ambient", "key", "projector"] | None = Field(
+        None, description="defaults to the group's name when it is ambient, key or projector")
+    lights: list[LightConfig] = Field(min_length=1)
+
+
+LEVEL_NAME = re.compile(r"^[A-Za-z0-9]+$")
+
+
+class LightingConfig(_Strict):
+    groups: dict[str, GroupConfig] = Field(
+        description="light groups by name: one light (its keys directly), or {role, lights: [...]}")
+    levels: dict[str, float] | Literal["decade", "2k"] | None = Field(
+        "decade", description="light levels by name -> lux at the objects; `decade` = L1..L5 10..100000 lux; "
+        "null renders the lights at their absolute strengths (one split)")
+    reference: str = Field("L3", description="reference level (fixed exposure is metered here)")
+    key_to_ambient_stops: float = Field(3.0, ge=-12, le=20, description="E_key / E_ambient = 2^stops at the probe")
+    projector_fraction: float = Field(0.0, ge=0, lt=1, description="share of the level given to projector groups")
+
+    @field_validator("groups", mode="before")
+    @classmethod
+    def _single_light_groups(cls, v):
+        # `key: {type: spot, ...}` is shorthand for `key: {lights: [{type: spot, ...}]}`
+        if isinstance(v, dict):
+            return {k: ({"lights": [g]} if isinstance(g, dict) and "lights" not in g and "role" not in g else g)
+                    for k, g in v.items()}
+        return v
+
+    @field_validator("groups")
+    @classmethod
+    def _groups(cls, v):
+        if not v:
+            raise ValueError("at least one light group is needed")
+        for name in v:
+            if not re.fullmatch(r"[A-Za-z][A-Za-z0-9]*", name):
+                raise ValueError(f"group name {name!r} must be letters and digits (it becomes a Mitsuba id)")
+        return v
+
+    @field_validator("levels")
+    @classmethod
+    def _levels(cls, v):
+        if isinstance(v, dict):
+            if not v:
+                raise ValueError("levels is empty")
+            for name, lux in v.items():
+                if not LEVEL_NAME.fullmatch(name):
+                    raise ValueError(f"level name {name!r} must be letters and digits (it becomes a BOP split type)")
+                if not (1e-4 <= float(lux) <= 1e7):
+                    raise ValueError(f"level {name}: {lux} lux is outside [1e-4, 1e7]")
+        return v
+
+
+class RenderConfig(_Strict):
+    variant: str = Field("auto", description="auto | llvm_ad_rgb | scalar_rgb | cuda_ad_rgb | ...spectral")
+    spp: int = Field(16, ge=1, le=65536)
+    max_depth: int = Field(12, ge=1, le=256, description="path depth; glass needs >= 8")
+    rfilter: Literal["gaussian", "box"] = "gaussian"
+
+
+class ProbeConfig(_Strict):
+    spp: int = Field(8192, ge=16, le=1 << 20, description="probe samples (1x1 film: cheap)")
+    radius_m: float = Field(0.01, gt=0, le=0.5)
+    tolerance_ev: float = Field(0.05, gt=0, le=2)
+    hide_objects: bool = True
+
+
+class OutputConfig(_Strict):
+    delta_mm: float = Field(15.0, gt=0, le=1000, description="bop19 visibility tolerance")
+    depth_scale: float = Field(0.1, gt=0, le=100, description="mm per depth PNG unit (0.1 -> max 6.55 m)")
+    write_exr: bool = Field(False, description="also write linear float32 radiance to hdr/")
+    write_coco: bool = True
+
+
+class Recipe(_Strict):
+    """A lightlab recipe: everything needed to render one BOP dataset."""
+
+    name: str = Field(description="dataset name: letters and digits only (BOP file-name rules)")
+    seed: int = Field(0, ge=0, lt=2**63)
+    splits: dict[str, SplitConfig] = Field(description="e.g. {test: {scenes: 2, images_per_scene: 4}}")
+    objects: list[ObjectEntry] = Field(min_length=1)
+    distractors: list[DistractorEntry] = Field(default_factory=list)
+    scene: SceneConfig = Field(default_factory=SceneConfig)
+    camera: CameraConfig = Field(default_factory=CameraConfig)
+    lighting: LightingConfig
+    render: RenderConfig = Field(default_factory=RenderConfig)
+    probe: ProbeConfig = Field(default_factory=ProbeConfig)
+    output: OutputConfig = Field(default_factory=OutputConfig)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v):
+        if not re.fullmatch(r"[A-Za-z0-9]+", v):
+            raise ValueError("must be letters and digits only: BOP result file names split on '_' and '-'")
+        return v
+
+    @field_validator("splits")
+    @classmethod
+    def _splits(cls, v):
+        if not v:
+            raise ValueError("at least one split is needed")
+        for name in v:
+            if not re.fullmatch(r"[a-z][a-z0-9]*", name):
+                raise ValueError(f"split name {name!r} must be lower-case letters and digits (e.g. test, train)")
+            if name.endswith("pbr"):
+                raise ValueError("BOP treats split type `pbr` specially (JPEG, 50 scenes); choose another name")
+        return v

@@ -1,0 +1,28 @@
+"""``lightlab show DIR [--split S] [--out PNG] [--max-images N]``: GT contact sheet."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _run(args: argparse.Namespace) -> int:
+    from lightlab.viz.show import contact_sheet
+
+    out = Path(args.out) if args.out else Path(args.dir) / "contact_sheet.png"
+    path = contact_sheet(args.dir, out, split=args.split, max_images=args.max_images, cols=args.cols)
+    print(f"wrote {path}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``show`` sub-command; ``func(args)`` returns the exit code."""
+    p = subparsers.add_parser("show", help="contact sheet of RGB images with GT overlays",
+                              description="Draw visible-mask contours, projected 3D boxes and obj ids.")
+    p.add_argument("dir", metavar="DIR", help="BOP dataset root")
+    p.add_argument("--split", default=None, help="split folder (default: the first test split)")
+    p.add_argument("--out", default=None, metavar="PNG", help="output PNG (default DIR/contact_sheet.png)")
+    p.add_argument("--max-images", type=int, default=12, metavar="N", help="images on the sheet (default 12)")
+    p.add_argument("--cols", type=int, default=4, help="tiles per row (default 4)")
+    p.set_defaults(func=_run)
+    return p

@@ -1,0 +1,186 @@
+"""Contact sheet of a BOP dataset: RGB tiles with GT overlays (Pillow drawing).
+
+Each tile shows the image, the contour of every instance's visible mask (one
+colour per gt_id), the GT pose's projected 3D bounding box (from
+``models_info`` ``min_*``/``size_*`` and ``cam_K``) and the obj id; a title strip
+above it names split, scene and image. Pixel convention: OpenCV (pixel centres
+at integers), also when tiles are rescaled.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lightlab.errors import DatasetError
+
+TITLE_H_PX = 16
+MAX_TILE_W_PX = 320
+PALETTE = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
+           (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212),
+           (0, 128, 128), (170, 110, 40)]
+# The 12 edges of a box whose corners are indexed by the bits (x, y, z).
+BOX_EDGES = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6), (3, 7)]
+
+
+def box_corners_mm(info: dict) -> np.ndarray:
+    """The 8 corners (mm, model frame) of the ``models_info`` box; corner i has
+    x = max when bit 0 of i is set, y when bit 1, z when bit 2."""
+    lo = np.array([info["min_x"], info["min_y"], info["min_z"]], dtype=np.float64)
+    size = np.array([info["size_x"], info["size_y"], info["size_z"]], dtype=np.float64)
+    bits = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=np.float64)
+    return lo + bits * size
+
+
+def project_points(points_mm: np.ndarray, K: np.ndarray, R_m2c: np.ndarray, t_m2c_mm: np.ndarray
+                   ) -> np.ndarray | None:
+    """Project model points (N, 3) mm to pixels (N, 2); None if any is behind the camera."""
+    pc = points_mm @ np.asarray(R_m2c).T + np.asarray(t_m2c_mm).reshape(1, 3)
+    if np.any(pc[:, 2] <= 0):
+        return None
+    uvw = pc @ np.asarray(K).T
+    return uvw[:, :2] / uvw[:, 2:3]
+
+
+def _pick_split(ds, split: str | None) -> str:
+    splits = ds.splits()
+    if split is not None:
+        if split not in splits:
+            raise DatasetError("split not found", file=str(ds.root / split), expected=f"one of {splits}",
+                               found=split)
+        return split
+    if not splits:
+        raise DatasetError("no split folder with scenes", file=str(ds.root), expected="e.g. test_L3/000000/",
+                           found="none")
+    tests = [s for s in splits if s == "test" or s.startswith("test_")]
+    # A lightlab dataset names its reference light level; its images are the best lit.
+    try:
+        info = ds.lightlab_info() or {}
+    except DatasetError:
+        info = {}
+    for holder in (info, info.get("lighting") if isinstance(info.get("lighting"), dict) else {}):
+        for key in ("reference_level", "reference"):
+            ref = holder.get(key)
+            if isinstance(ref, str) and f"test_{ref}" in tests:
+                return f"test_{ref}"
+    return (tests or splits)[0]
+
+
+def _base_image(ds, split: str, sid: int, im_id: int) -> np.ndarray | None:
+    from lightlab.io.atomic import read_png
+
+    for kind in ("rgb", "gray"):
+        p = ds.image_path(split, sid, im_id, kind)
+        if p.is_file():
+            from PIL import Image
+
+            with Image.open(p) as im:
+                return np.asarray(im.convert("RGB"))
+    p = ds.image_path(split, sid, im_id, "depth")
+    if p.is_file():
+        d = read_png(p).astype(np.float64)
+        valid = d > 0
+        g = np.zeros(d.shape, dtype=np.uint8)
+        if valid.any():
+            lo, hi = np.percentile(d[valid], [1, 99])
+            g[valid] = (255 - 200 * np.clip((d[valid] - lo) / max(hi - lo, 1e-9), 0, 1)).astype(np.uint8)
+        return np.repeat(g[..., None], 3, axis=2)
+    return None
+
+
+def contact_sheet(dataset_root: str | Path, out_png: str | Path, split: str | None = None,
+                  max_images: int = 12, cols: int = 4) -> Path:
+    """Write a PNG grid of up to ``max_images`` images of ``split`` (default: the
+    reference level's test split named in ``lightlab_info.json``, else the first test
+    split) with GT overlays; images are spread evenly over the split's scenes.
+
+    Tiles are ``min(W, 320)`` px wide (height to scale) under a 16 px title strip; the
+    sheet is ``min(cols, n) * tile_w`` x ``ceil(n / cols) * (tile_h + 16)`` px.
+    Returns the PNG path.
+    """
+    from PIL import Image, ImageDraw, ImageFont
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    from lightlab.bop.reader import BopDataset
+    from lightlab.io.atomic import atomic_write_png
+
+    if max_images < 1 or cols < 1:
+        raise ValueError("max_images and cols must be >= 1")
+    ds = BopDataset(dataset_root)
+    split = _pick_split(ds, split)
+    items = [(sid, im) for sid in ds.scene_ids(split) for im in sorted(ds.scene_camera(split, sid))]
+    if not items:
+        raise DatasetError("split has no images", file=str(ds.root / split), expected="scene_camera entries",
+                           found="none")
+    if len(items) > max_images:
+        idx = np.unique(np.linspace(0, len(items) - 1, max_images).round().astype(int))
+        items = [items[i] for i in idx]
+    try:
+        models_info = ds.models_info("eval")
+    except DatasetError:
+        try:
+            models_info = ds.models_info(None)
+        except DatasetError:
+            models_info = {}
+
+    first = _base_image(ds, split, *items[0])
+    if first is None:
+        raise DatasetError("no rgb, gray or depth image", file=str(ds.image_path(split, *items[0], "rgb")),
+                           expected="an image to draw on", found="none")
+    h0, w0 = first.shape[:2]
+    tile_w = min(w0, MAX_TILE_W_PX)
+    tile_h = max(1, int(round(h0 * tile_w / w0)))
+    n = len(items)
+    ncols = min(cols, n)
+    nrows = -(-n // ncols)
+    sheet = Image.new("RGB", (ncols * tile_w, nrows * (tile_h + TITLE_H_PX)), (32, 32, 32))
+    draw = ImageDraw.Draw(sheet)
+    font = ImageFont.load_default()
+
+    for k, (sid, im_id) in enumerate(items):
+        x0 = (k % ncols) * tile_w
+        y0 = (k // ncols) * (tile_h + TITLE_H_PX)
+        draw.text((x0 + 3, y0 + 2), f"{split} {sid:06d}/{im_id:06d}", fill=(255, 255, 255), font=font)
+        img = first if k == 0 else _base_image(ds, split, sid, im_id)
+        if img is None:
+            continue
+        h, w = img.shape[:2]
+        tile = np.asarray(Image.fromarray(img).resize((tile_w, tile_h), Image.BILINEAR)).copy()
+        sx, sy = tile_w / w, tile_h / h
+        cam = ds.scene_camera(split, sid)[im_id]
+        gts = ds.scene_gt(split, sid).get(im_id, []) if (ds.root / split / f"{sid:06d}" / "scene_gt.json").is_file() else []
+        for gt_id, gt in enumerate(gts):
+            color = PALETTE[gt_id % len(PALETTE)]
+            mp = ds.mask_path(split, sid, im_id, gt_id, visib=True)
+            if mp.is_file():
+                with Image.open(mp) as mim:
+                    small = np.asarray(mim.convert("L").resize((tile_w, tile_h), Image.NEAREST)) > 0
+                edge = small & ~binary_erosion(small)
+                edge = binary_dilation(edge) if tile_w >= 160 else edge
+                tile[edge] = color
+        timg = Image.fromarray(tile)
+        tdraw = ImageDraw.Draw(timg)
+        for gt_id, gt in enumerate(gts):
+            color = PALETTE[gt_id % len(PALETTE)]
+            info = models_info.get(gt["obj_id"])
+            label_at = None
+            if info is not None:
+                uv = project_points(box_corners_mm(info), cam["cam_K"], gt["cam_R_m2c"], gt["cam_t_m2c"])
+                if uv is not None:
+                    # Pixel centres: u_tile = (u + 0.5) * s - 0.5.
+                    pts = [((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5) for u, v in uv]
+                    for a, b in BOX_EDGES:
+                        tdraw.line([pts[a], pts[b]], fill=color, width=1)
+                    label_at = (min(p[0] for p in pts), min(p[1] for p in pts))
+            if label_at is None:
+                c = project_points(np.zeros((1, 3)), cam["cam_K"], gt["cam_R_m2c"], gt["cam_t_m2c"])
+                if c is not None:
+                    label_at = ((c[0, 0] + 0.5) * sx - 0.5, (c[0, 1] + 0.5) * sy - 0.5)
+            if label_at is not None:
+                lx = float(np.clip(label_at[0], 0, tile_w - 24))
+                ly = float(np.clip(label_at[1] - 11, 0, tile_h - 11))
+                tdraw.text((lx, ly), str(gt["obj_id"]), fill=color, font=font)
+        sheet.paste(timg, (x0, y0 + TITLE_H_PX))
+
+    return atomic_write_png(out_png, np.asarray(sheet))

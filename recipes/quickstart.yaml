@@ -1,0 +1,30 @@
+# lightlab quick start: two scenes of reflective objects, a five-level light sweep.
+# Renders in well under a minute on 2 CPU cores:
+#   lightlab render recipes/quickstart.yaml --out out/quickstart
+name: quickstart
+seed: 7
+splits:
+  test: {scenes: 2, images_per_scene: 3}
+objects:
+  - builtin: knife          # steel blade + plastic handle
+  - builtin: mug            # glossy ceramic with a handle
+  - builtin: can            # aluminium, rotationally symmetric
+scene:
+  table: {size_m: 1.2, material: table_wood}
+  placement_area_m: [0.12, 0.12]
+camera:
+  width: 320
+  height: 240
+  fov_deg: 45
+  views: {distance_m: [0.45, 0.6], elevation_deg: [30, 60], azimuth_deg: [0, 360], roll_deg: [-5, 5]}
+  exposure: {mode: fixed}   # metered once at the reference level L3
+  sensor: {noise: true}
+lighting:
+  groups:
+    ambient: {type: envmap, map: studio, yaw_deg: [0, 360]}
+    key: {type: spot, distance_m: [0.8, 1.0], elevation_deg: [40, 65], cct_k: 4000, cutoff_deg: 30}
+  levels: decade            # L1..L5 = 10, 100, 1000, 10000, 100000 lux at the objects
+  reference: L3
+  key_to_ambient_stops: 3
+render: {variant: auto, spp: 16, max_depth: 8}
+probe: {spp: 8192}

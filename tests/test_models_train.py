@@ -1,0 +1,135 @@
+"""Training determinism, loss decrease, prediction CSV and CLI/study validation on a tiny
+synthetic BOP dataset (XS width, 64 px images)."""
+
+import numpy as np
+import pytest
+import torch
+
+from lightlab.errors import RecipeError
+from lightlab.models.toydata import write_toy_dataset
+from lightlab.models.train import TrainConfig, load_checkpoint, predict, save_checkpoint, train
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    root = tmp_path_factory.mktemp("toy")
+    return write_toy_dataset(root / "ds", np.random.default_rng(0), n_train=16, n_test=4)
+
+
+def _cfg(ds, **kw):
+    base = dict(width="XS", steps=3, batch=2, det_px=64, img_px=64, n_points=128, n_sel_refs=6, n_det_refs=3)
+    base.update(kw)
+    return TrainConfig(str(ds), **base)
+
+
+def _same(a, b):
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("family", ["rgb", "rgbd"])
+def test_training_deterministic(toy, family):
+    a = train(_cfg(toy, family=family, attention="eca", seed=3))
+    b = train(_cfg(toy, family=family, attention="eca", seed=3))
+    c = train(_cfg(toy, family=family, attention="eca", seed=4))
+    assert _same(a["state_dict"], b["state_dict"]) and a["losses"] == b["losses"]
+    assert not _same(a["state_dict"], c["state_dict"])
+
+
+def test_variants_share_initial_weights_and_batches(toy):
+    """Same seed: baseline and SimAM see the same first batch and start from the same weights,
+    so their first losses differ only through the attention module."""
+    n = train(_cfg(toy, family="rgbd", attention="none", seed=1, steps=1, lr=1e-12))
+    s = train(_cfg(toy, family="rgbd", attention="simam", seed=1, steps=1, lr=1e-12))
+    e = train(_cfg(toy, family="rgbd", attention="eca", seed=1, steps=1, lr=1e-12))
+    for k, v in n["state_dict"].items():
+        if "running_" in k or "num_batches" in k:  # BN statistics see the attention's output
+            continue
+        assert torch.allclose(v.float(), s["state_dict"][k].float(), atol=1e-9), k
+        assert torch.allclose(v.float(), e["state_dict"][k].float(), atol=1e-9), k
+
+
+@pytest.mark.slow
+def test_loss_decreases(toy):
+    ck = train(_cfg(toy, family="rgbd", attention="none", seed=0, steps=20, batch=4, lr=2e-3))
+    first, last = np.mean(ck["losses"][:4]), np.mean(ck["losses"][-4:])
+    assert last < 0.8 * first, (first, last)
+
+
+@pytest.mark.slow
+def test_rgb_loss_decreases(toy):
+    ck = train(_cfg(toy, family="rgb", attention="none", seed=0, steps=20, batch=4, lr=2e-3))
+    first, last = np.mean(ck["losses"][:4]), np.mean(ck["losses"][-4:])
+    assert last < first, (first, last)
+
+
+@pytest.mark.parametrize("family", ["rgb", "rgbd"])
+def test_predict_writes_bop19_csv(toy, tmp_path, family):
+    ck = train(_cfg(toy, family=family, attention="simam", seed=0, steps=2))
+    path = tmp_path / "m.pt"
+    save_checkpoint(ck, path)
+    model, back = load_checkpoint(path)
+    assert _same(model.state_dict(), ck["state_dict"]) and back["versions"]["torch"] == torch.__version__
+    out = tmp_path / f"x{family}_lightlab-test-L2.csv"
+    s = predict(path, toy, "test_L2", out)
+    lines = out.read_text().strip().splitlines()
+    assert lines[0] == "scene_id,im_id,obj_id,score,R,t,time"
+    assert len(lines) == 5 and s["n_estimates"] == 4
+    for ln in lines[1:]:
+        sid, im, oid, score, R, t, tm = ln.split(",")
+        R = np.array([float(v) for v in R.split()]).reshape(3, 3)
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) == pytest.approx(1, abs=1e-6)
+        assert len(t.split()) == 3 and float(tm) > 0 and int(oid) == 1
+    assert len(s["gates"]) == 4 and all(0.62 <= g["mean"] < 1 for g in s["gates"])
+
+
+def test_study_schema_errors(tmp_path):
+    from lightlab.models.study import load_study
+
+    p = tmp_path / "s.yaml"
+    p.write_text("name: a\ndataset: {dir: nowhere}\nvariants:\n  - {family: rgb, attention: eca}\nseeds: [0]\n")
+    with pytest.raises(RecipeError) as ei:
+        load_study(p)
+    assert "none" in str(ei.value) and str(p) in str(ei.value)
+    p.write_text("name: a\ndataset: {dir: .}\nvariants:\n  - {family: rgb, attention: cbam}\nseeds: [0]\n"
+                 "training: {steps: 0}\n")
+    with pytest.raises(RecipeError) as ei:
+        load_study(p)
+    msg = str(ei.value)
+    assert "variants[0].attention" in msg and "training.steps" in msg
+    p.write_text("name: a\ndataset: {dir: missing}\nvariants:\n  - {family: rgb, attention: none}\nseeds: [0]\n")
+    with pytest.raises(RecipeError) as ei:
+        load_study(p)
+    assert "dataset.dir" in str(ei.value)
+
+
+def test_cli_study_bad_file_exits_2(tmp_path, capsys):
+    from lightlab.cli import main
+
+    p = tmp_path / "s.yaml"
+    p.write_text("name: a\ndataset: {recipe: x.yaml, dir: y}\nvariants: []\nseeds: [0]\n")
+    assert main(["study", str(p), "--out", str(tmp_path / "o")]) == 2
+
+
+@pytest.mark.slow
+def test_study_end_to_end_and_resume(toy, tmp_path):
+    import json
+
+    from lightlab.models.study import run_study
+
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: t\ndataset: {{dir: {toy}}}\nvariants:\n  - {{family: rgbd, attention: none}}\n"
+                     "  - {family: rgbd, attention: simam}\nseeds: [0, 1]\n"
+                     "training: {width: XS, steps: 2, batch: 2, img_px: 64, n_points: 64}\n"
+                     "eval: {n_boot: 100}\ncost: {runs: 50}\n")
+    out = tmp_path / "out"
+    res = run_study(study, out, log=lambda m: None)
+    assert (out / "study_report.md").is_file() and (out / "study_curves.png").is_file()
+    agg = res["aggregate"]["rgbd-simam"]["levels"]["L1"]
+    assert "diff_vs_baseline" in agg and len(agg["per_seed"]) == 2
+    assert res["costs"]["rgbd-none"]["params"] == res["costs"]["rgbd-simam"]["params"]
+    mtime = (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns
+    logs = []
+    run_study(study, out, log=logs.append)  # resumes: nothing is retrained
+    assert (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns == mtime
+    assert any("resumed" in m for m in logs)
+    assert json.loads((out / "study.json").read_text())["primary_metric"] == "add_0.1d"

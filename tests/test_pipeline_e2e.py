@@ -1,0 +1,187 @@
+"""End to end: a tiny recipe rendered for real (64x48, 4 spp) into a BOP dataset.
+
+Checks the dataset validates, ground truth is geometrically consistent with the
+depth, levels are paired and photometrically right, and runs are deterministic
+whatever the workers, shards or interruptions.
+"""
+
+from __future__ import annotations
+
+import filecmp
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lightlab.io.atomic import read_exr, read_json, read_png
+from tests.helpers_recipe import tiny_recipe, write_recipe
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _render(recipe_path, out, *extra) -> None:
+    from lightlab.cli import main
+
+    assert main(["render", str(recipe_path), "--out", str(out), "--quiet", *extra]) == 0
+
+
+def _tree_files(root: Path) -> dict[str, bytes]:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        rel = p.relative_to(root).as_posix()
+        if p.is_file() and not rel.startswith(".lightlab") and rel != "lightlab_run.json":
+            out[rel] = p.read_bytes()
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    base = tmp_path_factory.mktemp("tiny")
+    recipe = write_recipe(base, tiny_recipe(**{"output.write_exr": True}))
+    out = base / "ds"
+    _render(recipe, out)
+    return recipe, out
+
+
+def test_layout_and_validation(tiny):
+    from lightlab.bop.validate import validate_dataset
+
+    _, out = tiny
+    for name in ("camera.json", "lightlab_info.json", "test_targets_bop19.json", "models/models_info.json",
+                 "models_eval/models_info.json", "models/obj_000001.ply", "models/obj_000002.ply"):
+        assert (out / name).is_file(), name
+    assert sorted(p.name for p in out.iterdir() if p.is_dir() and not p.name.startswith(".")) == \
+        ["models", "models_eval", "test_L1", "test_L3", "test_L5"]
+    problems = validate_dataset(out)
+    assert problems == [], "\n".join(p.format() for p in problems)
+
+
+def test_levels_share_geometry_and_light_record_is_keyed_like_gt(tiny):
+    _, out = tiny
+    for scene in ("000000", "000001"):
+        ref = out / "test_L3" / scene
+        for level in ("test_L1", "test_L5"):
+            d = out / level / scene
+            for f in ("scene_gt.json", "scene_camera.json", "scene_gt_info.json"):
+                assert filecmp.cmp(ref / f, d / f, shallow=False), (level, f)
+            assert filecmp.cmp(ref / "depth" / "000000.png", d / "depth" / "000000.png", shallow=False)
+        gt = read_json(ref / "scene_gt.json")
+        light = read_json(ref / "scene_light.json")
+        assert set(gt) == set(light)
+        rec = light["0"]
+        assert rec["level"] == "L3" and rec["target_illuminance_lux"] == 1000.0
+        assert abs(rec["achieved_error_ev"]) <= 0.15
+        assert rec["exposure"]["mode"] == "fixed"
+        for key in ("groups", "sensor", "stats", "render"):
+            assert key in rec
+
+
+def test_depth_backprojects_onto_model_surface(tiny):
+    """Depth inside each visible mask, back-projected with K and the inverse GT
+    pose, lands on the object's surface (catches axis flips, mm/m, half pixels)."""
+    import trimesh
+
+    _, out = tiny
+    scene = out / "test_L3" / "000000"
+    cam = read_json(scene / "scene_camera.json")
+    gts = read_json(scene / "scene_gt.json")
+    n_checked = 0
+    for im_id, objs in gts.items():
+        K = np.array(cam[im_id]["cam_K"]).reshape(3, 3)
+        depth_mm = read_png(scene / "depth" / f"{int(im_id):06d}.png").astype(float) * cam[im_id]["depth_scale"]
+        for gt_id, g in enumerate(objs):
+            mask = read_png(scene / "mask_visib" / f"{int(im_id):06d}_{gt_id:06d}.png") > 0
+            if mask.sum() < 5:
+                continue
+            v, u = np.nonzero(mask)
+            z = depth_mm[v, u]
+            pts_c = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
+            R = np.array(g["cam_R_m2c"]).reshape(3, 3)
+            t = np.array(g["cam_t_m2c"])
+            pts_m = (pts_c - t) @ R  # R^T (p - t)
+            mesh = trimesh.load(out / "models" / f"obj_{g['obj_id']:06d}.ply", process=False)
+            _, dist, _ = trimesh.proximity.closest_point(mesh, pts_m)
+            # depth is quantised to 0.1 mm; pixel-centre sampling is exact
+            assert np.median(dist) < 1.0, (im_id, gt_id, np.median(dist))
+            assert np.percentile(dist, 90) < 3.0
+            n_checked += 1
+    assert n_checked >= 2
+
+
+def test_linear_radiance_scales_with_level(tiny):
+    _, out = tiny
+    a = read_exr(out / "test_L1" / "000000" / "hdr" / "000000.exr").astype(np.float64)
+    c = read_exr(out / "test_L5" / "000000" / "hdr" / "000000.exr").astype(np.float64)
+    mask = read_png(out / "test_L1" / "000000" / "mask_visib" / "000000_000000.png") > 0
+    ratio = c[mask].mean() / a[mask].mean()
+    assert ratio == pytest.approx(10000.0, rel=1e-3)
+
+
+def test_fixed_exposure_clips_bright_and_darkens_dark(tiny):
+    _, out = tiny
+    stats = {lv: read_json(out / f"test_{lv}" / "000000" / "scene_light.json")["0"]["stats"]
+             for lv in ("L1", "L3", "L5")}
+    assert stats["L5"]["clip_frac"] > stats["L3"]["clip_frac"]
+    assert stats["L1"]["dark_frac"] > stats["L3"]["dark_frac"]
+
+
+def test_deterministic_across_workers(tiny, tmp_path):
+    recipe, out = tiny
+    other = tmp_path / "w2"
+    _render(recipe, other, "--workers", "2")
+    a, b = _tree_files(out), _tree_files(other)
+    assert a.keys() == b.keys()
+    diff = [k for k in a if a[k] != b[k]]
+    assert diff == []
+
+
+def test_shards_merge_into_the_same_dataset(tiny, tmp_path):
+    from lightlab.cli import main
+
+    recipe, out = tiny
+    _render(recipe, tmp_path / "s0", "--shard", "0/2")
+    _render(recipe, tmp_path / "s1", "--shard", "1/2")
+    assert not (tmp_path / "s0" / "test_targets_bop19.json").exists()  # not finalised alone
+    assert main(["merge", str(recipe), str(tmp_path / "s0"), str(tmp_path / "s1"),
+                 "--out", str(tmp_path / "merged")]) == 0
+    a, b = _tree_files(out), _tree_files(tmp_path / "merged")
+    assert a.keys() == b.keys()
+    assert [k for k in a if a[k] != b[k]] == []
+
+
+def test_kill_and_resume_gives_identical_dataset(tiny, tmp_path):
+    recipe, out = tiny
+    target = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "lightlab", "render", str(recipe), "--out", str(target), "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    # kill as soon as the first images exist, before the run can finish
+    while time.time() < deadline and proc.poll() is None:
+        if list(target.glob("test_L*/*/rgb/*.png")):
+            break
+        time.sleep(0.02)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (target / "lightlab_info.json").exists() or proc.returncode == 0
+    _render(recipe, target)
+    a, b = _tree_files(out), _tree_files(target)
+    assert a.keys() == b.keys()
+    assert [k for k in a if a[k] != b[k]] == []
+    assert not list(target.rglob("*.lightlab-tmp"))
+
+
+def test_rerun_with_other_recipe_refuses(tiny, tmp_path, capsys):
+    from lightlab.cli import main
+
+    _, out = tiny
+    other = write_recipe(tmp_path, tiny_recipe(seed=99))
+    assert main(["render", str(other), "--out", str(out), "--quiet"]) == 2
+    assert "different recipe" in capsys.readouterr().err

@@ -1,0 +1,126 @@
+"""Semantic recipe errors (caught while planning, before rendering) and plan determinism."""
+
+import numpy as np
+import pytest
+
+from lightlab.cli import main
+from lightlab.errors import LightlabError, RecipeError
+from lightlab.plan.build import plan_from_file
+from tests.helpers_recipe import DELETE, tiny_recipe, write_recipe
+
+
+def _plan(tmp_path, recipe):
+    return plan_from_file(write_recipe(tmp_path, recipe))
+
+
+def _plan_error(tmp_path, recipe) -> str:
+    with pytest.raises(LightlabError) as info:
+        _plan(tmp_path, recipe)
+    return info.value.format()
+
+
+def test_unknown_builtin_object_suggests(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(objects=[{"builtin": "knif"}]))
+    assert "objects[0].builtin" in text and "did you mean `knife`" in text
+
+
+def test_missing_mesh_file(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(objects=[{"mesh": "missing.ply", "unit": "mm"}]))
+    assert "objects[0].mesh" in text and "not found" in text and "missing.ply" in text
+
+
+def test_mesh_without_faces(tmp_path):
+    (tmp_path / "points.ply").write_text(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+        "end_header\n0 0 0\n1 0 0\n0 1 0\n")
+    text = _plan_error(tmp_path, tiny_recipe(objects=[{"mesh": "points.ply", "unit": "mm"}]))
+    assert "points.ply" in text and "face" in text.lower()
+
+
+def test_mesh_absurd_size_for_unit(tmp_path):
+    import trimesh
+
+    trimesh.creation.box(extents=(50, 40, 30)).export(tmp_path / "box_mm.ply")
+    text = _plan_error(tmp_path, tiny_recipe(objects=[{"mesh": "box_mm.ply", "unit": "m"}]))
+    assert "box_mm.ply" in text and "unit" in text
+
+
+def test_mesh_file_object_plans(tmp_path):
+    import trimesh
+
+    trimesh.creation.box(extents=(50, 40, 30)).export(tmp_path / "box_mm.ply")
+    plan = _plan(tmp_path, tiny_recipe(objects=[{"mesh": "box_mm.ply", "unit": "mm",
+                                                  "material": "plastic_red_glossy"}]))
+    v = plan.models[0].merged_vertices_m()
+    assert np.allclose(v.max(0) - v.min(0), [0.05, 0.04, 0.03])
+
+
+def test_unknown_part_in_materials(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(objects=[{"builtin": "knife", "materials": {"blad": "gold"}}]))
+    assert "objects[0].materials.blad" in text and "blade" in text
+
+
+def test_unknown_material_preset(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(**{"scene.table.material": "table_gray"}))
+    assert "scene.table.material" in text and "table_grey" in text
+
+
+def test_unknown_envmap(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(**{"lighting.groups.ambient.map": "studo"}))
+    assert "lighting.groups.ambient" in text and "studio" in text
+
+
+def test_reference_level_must_exist(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(**{"lighting.reference": "L4"}))
+    assert "lighting.reference" in text and "L4" in text
+
+
+def test_projector_fraction_needs_projector(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(**{"lighting.projector_fraction": 0.3}))
+    assert "lighting.projector_fraction" in text
+
+
+def test_absolute_mode_needs_strengths(tmp_path):
+    text = _plan_error(tmp_path, tiny_recipe(**{"lighting.levels": None,
+                                                "camera.exposure": {"mode": "auto"}}))
+    assert "intensity_cd" in text
+
+
+def test_non_square_pixels_rejected(tmp_path):
+    r = tiny_recipe(**{"camera.fov_deg": DELETE})
+    r["camera"]["intrinsics"] = {"fx": 60.0, "fy": 70.0, "cx": 31.5, "cy": 23.5}
+    text = _plan_error(tmp_path, r)
+    assert "camera.intrinsics" in text and "fy" in text
+
+
+def test_semantic_error_exit_code_2(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe(objects=[{"builtin": "knif"}]))
+    assert main(["render", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "knife" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_plan_is_deterministic_and_independent_of_scene_count(tmp_path):
+    a = _plan(tmp_path, tiny_recipe())
+    b = plan_from_file(write_recipe(tmp_path, tiny_recipe(**{"splits.test.scenes": 4}), "b.yaml"))
+    assert len(a.scenes) == 2 and len(b.scenes) == 4
+    for sa, sb in zip(a.scenes, b.scenes):
+        assert [v.render_seed for v in sa.views] == [v.render_seed for v in sb.views]
+        for ia, ib in zip(sa.instances, sb.instances):
+            assert np.array_equal(ia.R_m2w, ib.R_m2w) and np.array_equal(ia.t_m2w_m, ib.t_m2w_m)
+        for va, vb in zip(sa.views, sb.views):
+            assert np.array_equal(va.R_w2c, vb.R_w2c)
+    # different scenes differ
+    assert not np.array_equal(b.scenes[0].views[0].R_w2c, b.scenes[1].views[0].R_w2c)
+
+
+def test_plan_objects_rest_on_table_and_levels(tmp_path):
+    plan = _plan(tmp_path, tiny_recipe())
+    assert [lv.name for lv in plan.lighting.levels] == ["L1", "L3", "L5"]
+    assert plan.split_names("test") == ["test_L1", "test_L3", "test_L5"]
+    for scene in plan.scenes:
+        for inst in scene.instances:
+            z = (inst.model.merged_vertices_m() @ inst.R_m2w.T + inst.t_m2w_m)[:, 2]
+            assert abs(z.min()) < 1e-9
+        assert {g for g in scene.light_groups} == {"ambient", "key"}

@@ -1,0 +1,75 @@
+#!/usr/bin/env python3
+"""Per-image cost of rendering, split by stage, at quick-start settings.
+
+Prints the time per image of scene build, Mitsuba render, ground truth, probe,
+camera/sensor and writes, and the share of everything that is not ``mi.render``
+itself. Target: that overhead under 15% of the total.
+
+    python tools/bench_render.py [--recipe recipes/quickstart.yaml] [--workers 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recipe", default="recipes/quickstart.yaml")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = ap.parse_args()
+
+    import yaml
+
+    from lightlab.pipeline.run import render_plan
+    from lightlab.plan.build import plan_from_file
+    from lightlab.render.variants import resolve_variant, set_variant
+
+    overrides = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
+    plan = plan_from_file(args.recipe, overrides)
+    choice = resolve_variant(plan.render.variant)
+    set_variant(choice.variant)
+    # warm the JIT kernel cache once so the numbers describe steady state
+    warm = tempfile.mkdtemp(prefix="lightlab-bench-warm-")
+    try:
+        render_plan(plan, warm, limit=1, progress=False)
+    finally:
+        shutil.rmtree(warm, ignore_errors=True)
+    out = tempfile.mkdtemp(prefix="lightlab-bench-")
+    try:
+        t0 = time.perf_counter()
+        summary = render_plan(plan, out, workers=args.workers, progress=False)
+        wall = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+    n_views = sum(len(s.views) for s in plan.scenes)
+    n_levels = len(plan.lighting.levels) if plan.lighting else 1
+    timings = dict(summary.timings_s)
+    mi_render = timings.pop("mitsuba_render_only", timings.get("render", 0.0))
+    stage_total = sum(timings.values())
+    print(f"recipe        {args.recipe}")
+    print(f"variant       {summary.variant}   size {plan.width}x{plan.height}   spp {plan.render.spp}   "
+          f"groups {len(plan.scenes[0].light_groups)}   levels {n_levels}")
+    print(f"views         {n_views} ({summary.images} images written)   wall {wall:.2f} s   "
+          f"{wall / n_views:.3f} s per view")
+    print("per view, by stage:")
+    for k, v in sorted(timings.items(), key=lambda kv: -kv[1]):
+        print(f"  {k:<14} {1000 * v / n_views:9.1f} ms   {100 * v / stage_total:5.1f}%")
+    print(f"  {'mi.render':<14} {1000 * mi_render / n_views:9.1f} ms   (inside 'render')")
+    overhead = 1.0 - mi_render / wall
+    print(f"overhead (everything but mi.render) = {100 * overhead:.1f}% of wall time   target < 15%   "
+          f"{'OK' if overhead < 0.15 else 'OVER TARGET'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""Cost of a 5-level light sweep relative to a single-level render of the same views.
+
+Light groups are rendered once at unit scale and every level is a linear mix,
+so a sweep should cost little more than one level. Target: ratio <= 1.5.
+
+    python tools/bench_sweep.py [--recipe recipes/quickstart.yaml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _time(plan, limit=None) -> tuple[float, int]:
+    from lightlab.pipeline.run import render_plan
+
+    out = tempfile.mkdtemp(prefix="lightlab-sweep-")
+    try:
+        t0 = time.perf_counter()
+        s = render_plan(plan, out, progress=False, limit=limit)
+        return time.perf_counter() - t0, s.images
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recipe", default="recipes/quickstart.yaml")
+    ap.add_argument("--repeats", type=int, default=1)
+    args = ap.parse_args()
+
+    from lightlab.plan.build import plan_from_file
+
+    sweep = plan_from_file(args.recipe, {"lighting.levels": "decade", "lighting.reference": "L3"})
+    single = plan_from_file(args.recipe, {"lighting.levels": {"L3": 1000.0}, "lighting.reference": "L3"})
+    _time(single, limit=1)  # warm the kernel cache
+    t_sweep, t_single = [], []
+    for _ in range(args.repeats):
+        t, n5 = _time(sweep)
+        t_sweep.append(t)
+        t, n1 = _time(single)
+        t_single.append(t)
+    a, b = min(t_sweep), min(t_single)
+    ratio = a / b
+    print(f"recipe {args.recipe}: {n1} views")
+    print(f"single level (L3):   {b:7.2f} s  ({n1} images)")
+    print(f"5-level sweep:       {a:7.2f} s  ({n5} images)")
+    print(f"sweep / single = {ratio:.2f}   target <= 1.5   {'OK' if ratio <= 1.5 else 'OVER TARGET'}")
+    print(f"per image: single {b / n1:.3f} s, sweep {a / n5:.3f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Install everything lightlab needs on a fresh Debian machine.
+# As root: libLLVM 19 (Mitsuba's llvm_* variants need libLLVM >= 16; Debian 12 ships 15).
+# Without root: the apt step is skipped and lightlab falls back to scalar_rgb with one warning.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY="${PY:-python3}"
+
+have_llvm16() {
+  ldconfig -p 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(1[6-9]|[2-9][0-9])' \
+    || [ -n "${DRJIT_LIBLLVM_PATH:-}" ]
+}
+
+if have_llvm16; then
+  :
+elif [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+  echo "setup: installing libllvm19 (for Mitsuba's LLVM variants)"
+  apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null \
+    || echo "setup: warning: could not install libllvm19; lightlab will fall back to scalar_rgb"
+else
+  echo "setup: not root, libLLVM >= 16 not found: skipping; lightlab will use scalar_rgb (slower)"
+fi
+
+# torch is pinned: 2.13.0 is the CPU wheel; an unpinned torch pulls a multi-GB CUDA build.
+if ! "$PY" -c "import lightlab, mitsuba, torch, pytest" >/dev/null 2>&1 \
+   || ! "$PY" -m pip show lightlab >/dev/null 2>&1; then
+  echo "setup: pip install -e '.[eval,test]'"
+  "$PY" -m pip install -q --disable-pip-version-check -e ".[eval,test]" 2>&1 | grep -v "^WARNING: Location" || true
+  "$PY" -c "import lightlab, mitsuba, torch" || { echo "setup: pip install failed"; exit 1; }
+fi
