@@ -26,4 +26,4 @@ lighting:
   reference: L3
   key_to_ambient_stops: 3
 render: {variant: auto, spp: 8, max_depth: 6}
-probe: {spp: 1024, tolerance_ev: 0.2}
+probe: {spp: 8192, tolerance_ev: 0.1}

@@ -24,7 +24,7 @@ TINY = {
         "key_to_ambient_stops": 2,
     },
     "render": {"spp": 4, "max_depth": 6},
-    "probe": {"spp": 256, "tolerance_ev": 0.15},
+    "probe": {"spp": 4096, "tolerance_ev": 0.1},
 }
 
 

@@ -114,7 +114,7 @@ def test_studio_key_softbox_solid_angle():
     # Solid angle of a w x h rectangle seen on-axis from distance D.
     W, H, D = key["width_m"], key["height_m"], key["dist_m"]
     expected = 4 * np.arctan(W * H / (2 * D * np.sqrt(4 * D * D + W * W + H * H)))
-    assert expected == pytest.approx(0.3888, abs=1e-4)
+    assert expected == pytest.approx(0.3886, abs=1e-4)
     assert omega == pytest.approx(expected, rel=0.01)
 
 

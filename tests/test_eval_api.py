@@ -116,3 +116,19 @@ def test_cli_register(setup, tmp_path):
     assert (tmp_path / "r" / "robustness.csv").is_file()
     js = json.loads((tmp_path / "r" / "robustness.json").read_text())
     assert list(js["methods"]) == ["a"]
+
+
+def test_results_from_gt_tool(setup, tmp_path):
+    import importlib.util
+    from pathlib import Path
+    root, *_ = setup
+    tool = Path(__file__).resolve().parents[1] / "tools" / "results_from_gt.py"
+    spec = importlib.util.spec_from_file_location("results_from_gt_tool", tool)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(root), "--split", "test_L1", "test_L3", "--method", "drop", "--out", str(tmp_path),
+                     "--drop-frac", "0.5", "--seed", "1"]) == 0
+    f = tmp_path / "drop_synth-test-L1.csv"
+    n = sum(1 for _ in open(f)) - 1
+    assert 0 < n < 24 and (tmp_path / "drop_synth-test-L3.csv").is_file()
+    assert mod.main([str(root), "--split", "test_L1", "--method", "bad_name", "--out", str(tmp_path)]) == 2

@@ -133,3 +133,35 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
     assert (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns == mtime
     assert any("resumed" in m for m in logs)
     assert json.loads((out / "study.json").read_text())["primary_metric"] == "add_0.1d"
+
+
+def test_cli_train_and_predict(toy, tmp_path, capsys):
+    from lightlab.cli import main
+
+    ck = tmp_path / "c.pt"
+    assert main(["train", "--dataset", str(toy), "--model", "rgbd", "--attention", "simam", "--seed", "2",
+                 "--out", str(ck), "--width", "XS", "--steps", "2", "--batch", "2"]) == 0
+    out = tmp_path / "simamXS_lightlab-test-L1.csv"
+    assert main(["predict", "--checkpoint", str(ck), "--dataset", str(toy), "--split", "test_L1",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "step 2/2" in text and "4 estimates" in text
+    rows = out.read_text().strip().splitlines()[1:]
+    times = {ln.split(",")[1]: ln.split(",")[-1] for ln in rows}
+    assert len(times) == 4
+    assert main(["predict", "--checkpoint", str(tmp_path / "missing.pt"), "--dataset", str(toy),
+                 "--out", str(out)]) == 2
+
+
+@pytest.mark.slow
+def test_study_quick_recipe_renders_and_runs(tmp_path):
+    """recipes/study_quick.yaml end to end with the real render pipeline (~1.5 min)."""
+    from pathlib import Path
+
+    pytest.importorskip("mitsuba")
+    from lightlab.models.study import run_study
+
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "study_quick.yaml"
+    res = run_study(recipe, tmp_path / "sq", log=lambda m: None)
+    assert [r["level"] for r in res["levels"]] == ["L1", "L2", "L3", "L4", "L5"]
+    assert len(res["units"]) == 12 and (tmp_path / "sq" / "study_report.md").is_file()

@@ -76,7 +76,7 @@ def test_levels_share_geometry_and_light_record_is_keyed_like_gt(tiny):
         assert set(gt) == set(light)
         rec = light["0"]
         assert rec["level"] == "L3" and rec["target_illuminance_lux"] == 1000.0
-        assert abs(rec["achieved_error_ev"]) <= 0.15
+        assert abs(rec["achieved_error_ev"]) <= 0.1
         assert rec["exposure"]["mode"] == "fixed"
         for key in ("groups", "sensor", "stats", "render"):
             assert key in rec
@@ -86,6 +86,7 @@ def test_depth_backprojects_onto_model_surface(tiny):
     """Depth inside each visible mask, back-projected with K and the inverse GT
     pose, lands on the object's surface (catches axis flips, mm/m, half pixels)."""
     import trimesh
+    from scipy.spatial import cKDTree
 
     _, out = tiny
     scene = out / "test_L3" / "000000"
@@ -106,7 +107,8 @@ def test_depth_backprojects_onto_model_surface(tiny):
             t = np.array(g["cam_t_m2c"])
             pts_m = (pts_c - t) @ R  # R^T (p - t)
             mesh = trimesh.load(out / "models" / f"obj_{g['obj_id']:06d}.ply", process=False)
-            _, dist, _ = trimesh.proximity.closest_point(mesh, pts_m)
+            surface, _ = trimesh.sample.sample_surface_even(mesh, 40000, seed=1)
+            dist, _ = cKDTree(surface).query(pts_m)
             # depth is quantised to 0.1 mm; pixel-centre sampling is exact
             assert np.median(dist) < 1.0, (im_id, gt_id, np.median(dist))
             assert np.percentile(dist, 90) < 3.0

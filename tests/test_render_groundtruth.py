@@ -140,3 +140,11 @@ def test_3x_canvas_extends_beyond_the_image():
     # Centroid on the 3x canvas at the projected centre (+W, +H), ~ the right image edge.
     assert uu.mean() == pytest.approx(64.0 + W, abs=1.0)
     assert vv.mean() == pytest.approx(23.5 + H, abs=0.1)
+
+
+def test_empty_scene_has_no_hits():
+    K = simple_K(16, 12, 12.0)
+    view = look_at_view(0, (0, -1.0, 0.2), (0, 0, 0.2), K, 16, 12)
+    gt = SceneRenderer(_scene([], [view]), SETTINGS, "llvm_ad_rgb", 16, 12).ground_truth(view)
+    assert np.all(gt.depth_z_mm == 0) and np.all(gt.scene_dist_mm == 0)
+    assert np.all(gt.instance_index == -1)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lightlab.io.atomic import write_exr_float32
+from lightlab.io.atomic import atomic_write_png, write_exr_float32
 from lightlab.plan.types import Instance, LightSpec, ProbeSpec, RenderSettings, SceneSpec, SupportSpec
 from lightlab.render.scene import SceneRenderer
 from lightlab.render.simple import WHITE, box_model, look_at_view, simple_K
@@ -101,6 +101,16 @@ def test_projector_lux_at_1m_falls_as_inverse_square():
                       target_m=(0, 0, 0), irradiance_lux=50.0, fov_deg=20.0)
     e, _, _ = _probe([light], eye=(0, -2.0, 0))
     assert e == pytest.approx(50.0 / 4.0, rel=0.01)
+
+
+def test_projector_pattern_png_is_srgb_decoded(tmp_path):
+    # A uniform 8-bit grey pattern of code 128 is sRGB-decoded: ((128/255 + 0.055)/1.055)^2.4.
+    path = tmp_path / "grey.png"
+    atomic_write_png(path, np.full((8, 8, 3), 128, dtype=np.uint8))
+    light = LightSpec(name="proj", group="g", type="projector", position_m=(0, -1.0, 0),
+                      target_m=(0, 0, 0), irradiance_lux=40.0, fov_deg=20.0, pattern_path=str(path))
+    e, _, _ = _probe([light], eye=(0, -2.0, 0))
+    assert e == pytest.approx(40.0 * ((128 / 255 + 0.055) / 1.055) ** 2.4, rel=0.01)
 
 
 def test_area_light_matches_form_factor():

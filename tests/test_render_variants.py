@@ -109,7 +109,24 @@ def test_real_llvm15_abort_is_caught(fresh, monkeypatch):
     assert "LLVM ERROR: Cannot select" in res.detail and "signal 6" in res.detail
 
 
-def test_thread_count_validation():
+def test_thread_count():
+    import drjit as dr
+
+    before = dr.thread_count()
+    try:
+        variants.set_thread_count(1)
+        assert dr.thread_count() == 1
+        variants.set_thread_count(None)  # leaves it alone
+        assert dr.thread_count() == 1
+    finally:
+        dr.set_thread_count(before)
     with pytest.raises(LightlabError):
         variants.set_thread_count(0)
-    variants.set_thread_count(None)  # leaves the default alone
+
+
+@pytest.mark.skipif(variants.nvidia_gpu_visible(), reason="this checks the no-GPU error path")
+def test_explicit_cuda_without_gpu_is_an_error(fresh):
+    with pytest.raises(LightlabError) as exc:
+        variants.resolve_variant("cuda_ad_rgb")
+    assert "cuda_ad_rgb failed its probe render" in str(exc.value)
+    assert "NVIDIA driver" in str(exc.value)

@@ -28,6 +28,7 @@ from lightlab.eval import metrics as M
 from lightlab.eval.api import evaluate
 from lightlab.eval.gt_results import results_from_gt
 from lightlab.eval.matching import ModelData
+from lightlab.eval.report import plot_curves, plot_per_object
 from lightlab.eval.synthetic import DEFAULT_LEVELS, write_synthetic_dataset
 
 
@@ -82,13 +83,13 @@ def main(argv=None) -> int:
         models = {o: ModelData.from_dataset(ds, o, i) for o, i in ds.models_info().items()}
         per_metric_costs(models, a.per_metric_n, rng)
         t0 = time.perf_counter()
-        evaluate(root, [str(f) for f in files], tmp / "report", n_boot=a.n_boot, plots=False)
+        rep = evaluate(root, [str(f) for f in files], tmp / "report", n_boot=a.n_boot, plots=False)
         dt = time.perf_counter() - t0
         print(f"evaluate (n_boot={a.n_boot}, no plots): {dt:.1f} s = {1e3 * dt / n_rows:.2f} ms/estimate")
         t0 = time.perf_counter()
-        evaluate(root, [str(f) for f in files[:1]], tmp / "report1", n_boot=a.n_boot, plots=True,
-                 metrics=["add_0.1d"])
-        print(f"plots+one level one metric: {time.perf_counter() - t0:.1f} s")
+        plot_curves(rep, tmp / "report")
+        plot_per_object(rep, tmp / "report")
+        print(f"plots: {time.perf_counter() - t0:.1f} s")
     return 0
 
 

@@ -301,8 +301,11 @@ def build_plug():
             ("pin_right", pins[1], "nickel_polished", "smooth")]
 
 
+FIGURINE_SEED = 20240601
+
+
 def build_figurine():
-    rng = np.random.default_rng(20240601)
+    rng = np.random.default_rng(FIGURINE_SEED)
     body = blob(rng, 4, 6, (0.03, 0.07), (1.5, 3.5))
     v = np.array(body.vertices) * [24.0, 20.0, 36.0]
     v[:, 2] = np.maximum(v[:, 2], -28.0)  # a flat standing base
@@ -402,7 +405,8 @@ def build_objects(out: Path) -> None:
             info[str(obj_id)]["symmetries_discrete"] = sd
         if sym_c:
             info[str(obj_id)]["symmetries_continuous"] = sym_c
-        lib.append({"name": name, "default_obj_id": obj_id, "description": desc, "hard_case": hard,
+        gen = f"tools/build_assets.py:{fn.__name__}" + (f" (seed {FIGURINE_SEED})" if name == "figurine" else "")
+        lib.append({"name": name, "default_obj_id": obj_id, "description": desc, "hard_case": hard, "generator": gen,
                     "parts": entries, "symmetry": sym_note,
                     "symmetries_discrete": sd, "symmetries_continuous": sym_c})
         print(f"  {name}: {sum(e['faces'] for e in entries)} faces, diameter {info[str(obj_id)]['diameter']:.1f} mm")
@@ -619,6 +623,7 @@ def sunsky_map(p):
     img[up] = preetham_rgb(d[up], sun, p["turbidity"])
     clipped_negative = int(np.count_nonzero(img < 0))
     img = np.clip(img, 0, None).reshape(h, w, 3)
+    e_sky_up = em.illuminance_lux(img)
     # Sun disk: exact-ish coverage per pixel by supersampling a window around it.
     u, v = em.zup_to_map_uv(sun)
     rad = np.radians(p["sun_radius_deg"])
@@ -645,6 +650,8 @@ def sunsky_map(p):
     return img, {"sun_direction_zup": sun.tolist(), "sun_uv": [u, v],
                  "sun_solid_angle_sr": float(2 * np.pi * (1 - np.cos(rad))),
                  "sun_illuminance_normal_lux": float(p["sun_nit"] * 2 * np.pi * (1 - np.cos(rad))),
+                 "sky_illuminance_up_lux": e_sky_up, "sun_illuminance_up_lux": float(e_up - e_sky_up),
+                 "sun_diameter_px": float(2 * rad / (np.pi / h)),
                  "ground_nit": float(g), "sky_negative_rgb_clamped": clipped_negative}
 
 
@@ -705,7 +712,7 @@ def build_envmaps(out: Path) -> None:
         path = write_exr_float32(out / "envmaps" / f"{name}.exr", img)
         stats = em.envmap_stats(img)
         record = {"name": name, "generator": f"tools/build_assets.py:{name}_map", "params": _jsonable(params),
-                  "seed": None, "units": "cd/m^2 (linear Rec.709 RGB, Y = 1 <=> 1 nit)",
+                  "seed": None, "randomness": "none (analytic generator)", "units": "cd/m^2 (linear Rec.709 RGB, Y = 1 <=> 1 nit)",
                   "dtype": "float32", "mantissa_bits": 12,
                   "frame": "Mitsuba equirect (top row +Y, centre column +Z); lightlab renders with "
                            "to_world = rotZ(yaw) @ rotX(90 deg): top -> +Z, u = 0.25 -> +X, centre -> -Y",

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-
-import sys
 from pathlib import Path as _P
 
 import numpy as np

@@ -62,14 +62,21 @@ def _check_obj_id(obj_id) -> int:
     return int(obj_id)
 
 
-def _read_ply_part(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@lru_cache(maxsize=64)
+def _read_ply_cached(path_str: str, mtime_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     import trimesh
 
-    mesh = trimesh.load(str(path), process=False)
-    verts = np.asarray(mesh.vertices, dtype=np.float64)
-    faces = np.asarray(mesh.faces, dtype=np.int64)
-    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
-    return verts, faces, normals
+    mesh = trimesh.load(path_str, process=False)
+    return (np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64),
+            np.asarray(mesh.vertex_normals, dtype=np.float64))
+
+
+def _read_ply_part(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices mm, faces, vertex normals) of a part PLY; copies, so callers may modify them."""
+    if not path.is_file():
+        raise LightlabError("a built-in part file is missing (run tools/build_assets.py)", file=str(path))
+    v, f, n = _read_ply_cached(str(path), path.stat().st_mtime_ns)
+    return v.copy(), f.copy(), n.copy()
 
 
 def load_builtin_object(name: str, obj_id: int, *,
@@ -233,6 +240,8 @@ def load_mesh_object(path: "str | Path", unit: str, obj_id: int,
         sym_d.append(tuple(float(x) for x in m.ravel()))
     sym_c = []
     for k, s in enumerate(symmetries_continuous):
+        if not isinstance(s, Mapping) and hasattr(s, "model_dump"):  # a pydantic recipe entry
+            s = s.model_dump()
         try:
             axis = np.asarray(s["axis"], dtype=float).reshape(3)
             off = np.asarray(s.get("offset", (0, 0, 0)), dtype=float).reshape(3)

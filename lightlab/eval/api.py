@@ -399,6 +399,8 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
         ll_version = None
     report = {
         "dataset": str(ds.root),
+        # lightlab_info.json minus its file manifest: recipe hash, versions, variant, spp, seeds...
+        "dataset_provenance": {k: v for k, v in (ds.lightlab_info() or {}).items() if k not in ("manifest", "files")},
         "levels": levels,
         "reference_level": ref_level,
         "methods": out_methods,

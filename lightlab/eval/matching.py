@@ -12,7 +12,6 @@ an image holds one instance of the object).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 

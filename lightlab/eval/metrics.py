@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.spatial.transform import Rotation
 
-_CHUNK_ELEMS = 2_000_000  # points per chunk (x3 floats): ~50 MB of float64 temporaries
+_CHUNK_ELEMS = 250_000  # points per chunk (x3 float64 = 6 MB temporaries: cache-friendlier than larger)
 
 
 def _chunks(n_batch: int, n_per_item: int):

@@ -1,1 +1,13 @@
+"""Pose models for lightlab's attention study (the only package that imports torch).
 
+- :mod:`.attention`: ECA, SimAM, ``make_attention`` (exact definitions of models.md 2-3).
+- :mod:`.backbone`: ``VGGLite(width, attention, placement)``, VGG11 stages 1-3.
+- :mod:`.geometry`: Kabsch, Gen6D pose composition, detector decoding, FPS, mean-shift (numpy).
+- :mod:`.rgb`: Detector-Lite + Selector-Lite + composition (Gen6D structure, no refiner).
+- :mod:`.rgbd`: PVN-Lite (PVN3D structure: voting + Kabsch).
+- :mod:`.train`: ``train``/``predict`` (deterministic), :mod:`.study`: ``run_study``,
+  :mod:`.cost`: parameters, MACs, latency; :mod:`.cli`: ``train``, ``predict``, ``study``.
+- :mod:`.toydata`: a tiny ray-cast BOP dataset for tests.
+
+Submodules are imported lazily by their users so that importing ``lightlab.models`` is cheap.
+"""

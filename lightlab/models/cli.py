@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 
 
@@ -19,7 +18,7 @@ def register(subparsers) -> None:
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--split", default="train_L3", help="training split (regime (i): nominal light only)")
     p.set_defaults(func=cmd_train)
@@ -29,7 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--dataset", required=True)
     p.add_argument("--split", default="test_L3")
     p.add_argument("--out", required=True, metavar="CSV", help="e.g. ecaS_lightlab-test-L3.csv")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.set_defaults(func=cmd_predict)
 

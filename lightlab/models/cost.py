@@ -105,7 +105,7 @@ def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dic
 
 @torch.no_grad()
 def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw=(240, 320), runs: int = 50,
-                     threads: int = 2, det_px: int = 128, img_px: int = 128, n_points: int = 512,
+                     threads: int = 1, det_px: int = 128, img_px: int = 128, n_points: int = 512,
                      n_objects: int = 1, seed: int = 0, warmup: int = 5) -> dict:
     """Parameters, MACs and per-stage median latency of every (family, attention) variant.
 

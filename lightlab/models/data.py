@@ -118,9 +118,18 @@ def visib_mask(ds: BopDataset, f: Frame, gt_id: int) -> np.ndarray:
     return read_png(ds.mask_path(f.split, f.scene_id, f.im_id, gt_id, True)) > 0
 
 
-def apparent_size_px(K: np.ndarray, t_mm: np.ndarray, diameter_mm: float) -> float:
-    """Projected diameter of the object's bounding sphere, px (mean focal)."""
-    return float(0.5 * (K[0, 0] + K[1, 1]) * diameter_mm / np.linalg.norm(t_mm))
+def effective_focal_px(K: np.ndarray, c_cam_mm: np.ndarray) -> float:
+    """f' = sqrt(f^2 + |p - c|^2): the focal length along the ray to the projected point p."""
+    c = np.asarray(c_cam_mm, np.float64)
+    p = (K @ c)[:2] / c[2]
+    f = 0.5 * (K[0, 0] + K[1, 1])
+    return float(np.sqrt(f**2 + np.sum((p - K[:2, 2]) ** 2)))
+
+
+def apparent_size_px(K: np.ndarray, c_cam_mm: np.ndarray, diameter_mm: float) -> float:
+    """Apparent diameter f' D / |c| of the object's bounding sphere, px (the size that
+    Gen6D's composition inverts exactly)."""
+    return float(effective_focal_px(K, c_cam_mm) * diameter_mm / np.linalg.norm(c_cam_mm))
 
 
 def colour_gains(rng: np.random.Generator, sigma: float = 0.05) -> np.ndarray:

@@ -33,9 +33,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from lightlab.models.backbone import VGGLite
-from lightlab.models.data import OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, sample_crop
-from lightlab.models.geometry import (compose_pose, decode_detection, farthest_point_sampling,
-                                      look_at_rotation, reference_lookat)
+from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, effective_focal_px,
+                                  sample_crop)
+from lightlab.models.geometry import compose_pose, decode_detection, farthest_point_sampling, reference_lookat
 
 REF_SCALES_LOG2 = (-0.5, 0.0, 0.5)
 
@@ -113,13 +113,16 @@ class RGBPoseModel(nn.Module):
     def encode_refs(self, obj_id: int) -> tuple[list[torch.Tensor], torch.Tensor]:
         """Detector kernels per scale (first n_det refs) and selector maps for all refs."""
         rec = self.refs[obj_id]
-        imgs = rec["images"]  # (R, 3, sel_px, sel_px) in [0, 1]
+        imgs = rec["images"].to(self.device())  # (R, 3, sel_px, sel_px) in [0, 1]
         kernels = []
         for s in self.ref_sizes():
             small = F.interpolate(imgs[: rec["n_det"]], size=(s, s), mode="bilinear", align_corners=False, antialias=True)
             kernels.append(self.backbone(small)[2])
         sel = self.backbone(imgs)[2]
         return kernels, sel
+
+    def device(self) -> torch.device:
+        return next(self.parameters()).device
 
     # -- forward helpers ----------------------------------------------------------
     def detect(self, q_img: torch.Tensor, kernels: list[torch.Tensor]) -> dict:
@@ -159,7 +162,7 @@ def build_references(frames: list[Frame], objects: dict[int, ObjectInfo], n_sel:
             Rl, d = reference_lookat(f.K, g["R"], c_cam)
             R_la.append(Rl)
             d_r.append(d)
-            f_r.append(0.5 * (f.K[0, 0] + f.K[1, 1]) * spec.scale())
+            f_r.append(effective_focal_px(f.K, c_cam) * spec.scale())  # keeps the composition exact
             vdirs.append(dirs[i])
         out[oid] = {"images": torch.stack(imgs), "R_la": np.array(R_la), "d_mm": np.array(d_r),
                     "f_px": np.array(f_r), "dirs": np.array(vdirs), "n_det": min(n_det, len(idx))}
@@ -219,17 +222,18 @@ def estimate_rgb(model: RGBPoseModel, frame: Frame, obj: ObjectInfo, cache: dict
     img = frame.rgb()
     H, W = img.shape[:2]
     spec = frame_spec(H, W, model.det_px)
-    q = sample_crop(img, spec)[None]
+    dev = model.device()
+    q = sample_crop(img, spec)[None].to(dev)
     det = model.detect(q, kernels)
-    p_det, scale_det, peak = decode_detection(torch.sigmoid(det["score"][0]).numpy(),
-                                              det["log2_scale"][0].numpy(), det["offset"][0].numpy())
+    p_det, scale_det, peak = decode_detection(torch.sigmoid(det["score"][0]).cpu().numpy(),
+                                              det["log2_scale"][0].cpu().numpy(), det["offset"][0].cpu().numpy())
     p_full = spec.from_crop(p_det)[0]
     size_full = scale_det * OBJ_SPAN * model.ref_det_px / spec.scale()
     cspec = CropSpec((float(p_full[0]), float(p_full[1])), size_full / OBJ_SPAN, (model.sel_px, model.sel_px))
-    crop = sample_crop(img, cspec)[None]
-    sel = model.select(crop, sel_maps, torch.from_numpy(rec["dirs"]).float())
+    crop = sample_crop(img, cspec)[None].to(dev)
+    sel = model.select(crop, sel_maps, torch.from_numpy(rec["dirs"]).float().to(dev))
     r = int(torch.argmax(sel["logit"][0]))
-    cs = sel["cossin"][0, r].numpy()
+    cs = sel["cossin"][0, r].cpu().numpy()
     angle = math.atan2(float(cs[1]), float(cs[0]))
     scale_r2q = size_full / (OBJ_SPAN * model.sel_px)  # reference crops hold the object at 95 %
     R, t = compose_pose(frame.K, p_full, scale_r2q, angle, rec["R_la"][r], rec["d_mm"][r],

@@ -55,7 +55,7 @@ class TrainingSpec(_Strict):
     steps: int = Field(200, ge=1)
     batch: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0)
-    threads: int = Field(2, ge=1)
+    threads: int = Field(1, ge=1, description="torch threads; 1 is fastest on a shared 2-core machine (measured)")
     split: str = "train_L3"
     placement: Literal["post", "pre-bn"] = "post"
     det_px: int = Field(128, ge=32)
@@ -63,12 +63,15 @@ class TrainingSpec(_Strict):
     n_points: int = Field(512, ge=16)
     n_sel_refs: int = Field(32, ge=2)
     n_det_refs: int = Field(16, ge=1)
+    workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
 
 
 class EvalSpec(_Strict):
     n_boot: int = Field(2000, ge=100)
     boot_seed: int = 0
     primary_metric: str = "add_0.1d"
+    secondary_metrics: list[str] = Field(default_factory=lambda: ["add_auc_10cm", "te_median_mm", "re_median_deg",
+                                                                  "prj_5"])
 
 
 class CostSpec(_Strict):
@@ -161,7 +164,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
     import torch
 
     from lightlab.bop.reader import BopDataset
-    from lightlab.models.train import TrainConfig, predict, save_checkpoint, train
+    from lightlab.models.train import TrainConfig
 
     study_path = Path(study_path)
     spec = load_study(study_path)
@@ -191,37 +194,40 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
                             found=", ".join(ds.splits()))
     levels = [s.split("_", 1)[1] for s in test_splits]
 
-    # 2. train + predict, resumable per unit
+    # 2. train + predict, resumable per unit (a unit = one (variant, seed))
     tr = spec.training
+    todo = []
+    for v in spec.variants:
+        for seed in spec.seeds:
+            name = method_name(v.family, v.attention, seed)
+            udir = out / "units" / name
+            if (udir / "done.json").is_file() and (udir / "model.pt").is_file():
+                log(f"[{name}] trained (resumed)")
+            else:
+                cfg = TrainConfig(str(ds_dir), v.family, v.attention, seed, tr.width, tr.steps, tr.batch, tr.lr,
+                                  tr.split, "cpu", tr.threads, tr.placement, tr.det_px, 64, 32, tr.n_sel_refs,
+                                  tr.n_det_refs, tr.img_px, tr.n_points)
+                todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
+    if todo:
+        if tr.workers > 1 and len(todo) > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            log(f"training {len(todo)} units with {tr.workers} worker processes")
+            with ProcessPoolExecutor(max_workers=tr.workers, mp_context=mp.get_context("spawn")) as ex:
+                for name in ex.map(_train_unit, todo):
+                    log(f"[{name}] trained")
+        else:
+            for item in todo:
+                _train_unit(item, log)
     units = {}
     for v in spec.variants:
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
             udir = out / "units" / name
-            done = udir / "done.json"
-            ckpt_path = udir / "model.pt"
-            if done.is_file() and ckpt_path.is_file():
-                log(f"[{name}] trained (resumed)")
-                rec = read_json(done)
-            else:
-                cfg = TrainConfig(str(ds_dir), v.family, v.attention, seed, tr.width, tr.steps, tr.batch, tr.lr,
-                                  tr.split, "cpu", tr.threads, tr.placement, tr.det_px, 64, 32, tr.n_sel_refs,
-                                  tr.n_det_refs, tr.img_px, tr.n_points)
-                log(f"[{name}] training {tr.steps} steps x {tr.batch}")
-                ck = train(cfg, progress=lambda s, l, n=name: log(f"[{n}] step {s + 1}/{tr.steps} loss {l:.4f}")
-                           if (s + 1) % max(1, tr.steps // 5) == 0 else None)
-                save_checkpoint(ck, ckpt_path)
-                rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
-                       "loss_last10": float(np.mean(ck["losses"][-10:])), "versions": ck["versions"]}
-                atomic_write_json(done, rec, pretty=True)
-            files, gates = [], {}
-            for sp, lv in zip(test_splits, levels):
-                csv = out / "results" / f"{name}_{DATASET_NAME}-test-{lv}.csv"
-                gj = Path(str(csv) + ".gates.json")
-                if not (csv.is_file() and gj.is_file()):
-                    predict(ckpt_path, ds_dir, sp, csv, threads=tr.threads)
-                files.append(str(csv))
-                gates[lv] = read_json(gj)["gates"]
+            rec = read_json(udir / "done.json")
+            files = _predict_unit(name, udir, ds_dir, out / "results", list(zip(test_splits, levels)), tr.threads)
+            gates = {lv: read_json(str(f) + ".gates.json")["gates"] for f, lv in zip(files, levels)}
             units[name] = {"family": v.family, "attention": v.attention, "seed": seed, "files": files,
                            "gates": gates, **rec}
     log("training and prediction done")
@@ -246,29 +252,16 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
     ref_level = some["reference_level"]
 
     # 4. aggregate over seeds
+    for m in spec.eval.secondary_metrics:
+        if m not in some["metrics"]:
+            raise RecipeError("unknown secondary metric", file=str(study_path), where="eval.secondary_metrics",
+                              expected=", ".join(some["metrics"]), found=m)
+    secondary = {m: {f"{v.family}-{v.attention}": _agg_metric(evals, v, spec.seeds, m, level_ids)
+                     for v in spec.variants} for m in spec.eval.secondary_metrics}
     agg = {}
     for v in spec.variants:
         key = f"{v.family}-{v.attention}"
-        per_level = {}
-        for lv in level_ids:
-            vals, diffs, seed_rows = [], [], []
-            for seed in spec.seeds:
-                ev = evals[(v.family, seed)]
-                m = method_name(v.family, v.attention, seed)
-                met = ev["methods"][m]["levels"][lv]["metrics"][pm]
-                vals.append(met["value"])
-                row = {"seed": seed, "value": met["value"], "ci_low": met["ci_low"], "ci_high": met["ci_high"]}
-                if v.attention != "none":
-                    c = ev["comparisons_vs_baseline"][m][lv][pm]
-                    diffs.append(c["diff"])
-                    row["diff_vs_baseline"] = c
-                seed_rows.append(row)
-            mean, lo, hi = t_interval(np.array(vals, float))
-            ent = {"mean": mean, "t_low": lo, "t_high": hi, "per_seed": seed_rows}
-            if diffs:
-                dm, dlo, dhi = t_interval(np.array(diffs, float))
-                ent["diff_vs_baseline"] = {"mean": dm, "t_low": dlo, "t_high": dhi, "per_seed": diffs}
-            per_level[lv] = ent
+        per_level = _agg_metric(evals, v, spec.seeds, pm, level_ids)
         # headline drops L_ref -> darkest / brightest, per seed, then a t-interval
         drops = {}
         for end in (level_ids[0], level_ids[-1]):
@@ -290,7 +283,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
         costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(tt))
 
     result = {"study": spec.model_dump(), "dataset": str(ds_dir), "levels": some["levels"], "reference_level": ref_level,
-              "primary_metric": pm, "aggregate": agg, "costs": costs,
+              "primary_metric": pm, "aggregate": agg, "secondary": secondary,
+              "metric_units": {m: some["metrics"][m]["unit"] for m in [pm] + spec.eval.secondary_metrics},
+              "costs": costs,
               "units": {k: {kk: vv for kk, vv in u.items() if kk != "files"} for k, u in units.items()},
               "eval_dirs": {f"{f}-s{s}": str(out / "eval" / f"{f}-s{s}") for f, s in evals},
               "seed_aggregation": "mean over seeds with t-interval; paired per-seed differences vs the family's "
@@ -301,6 +296,69 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
     atomic_write_text(out / "study_report.md", render_report(result))
     log(f"study written to {out}")
     return result
+
+
+def _num(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _agg_metric(evals: dict, v, seeds: list[int], metric: str, level_ids: list[str]) -> dict:
+    """Per level: mean over seeds with a t-interval, and (non-baseline) the mean of the
+    per-seed paired differences vs the same seed's baseline with a t-interval."""
+    per_level = {}
+    for lv in level_ids:
+        vals, diffs, seed_rows = [], [], []
+        for seed in seeds:
+            ev = evals[(v.family, seed)]
+            m = method_name(v.family, v.attention, seed)
+            met = ev["methods"][m]["levels"][lv]["metrics"][metric]
+            vals.append(_num(met["value"]))
+            row = {"seed": seed, "value": met["value"], "ci_low": met["ci_low"], "ci_high": met["ci_high"]}
+            if v.attention != "none":
+                c = ev["comparisons_vs_baseline"][m][lv][metric]
+                diffs.append(_num(c["diff"]))
+                row["diff_vs_baseline"] = c
+            seed_rows.append(row)
+        mean, lo, hi = t_interval(np.array(vals, float))
+        ent = {"mean": mean, "t_low": lo, "t_high": hi, "per_seed": seed_rows}
+        if diffs:
+            dm, dlo, dhi = t_interval(np.array(diffs, float))
+            ent["diff_vs_baseline"] = {"mean": dm, "t_low": dlo, "t_high": dhi, "per_seed": diffs}
+        per_level[lv] = ent
+    return per_level
+
+
+def _train_unit(item, log=None) -> str:
+    """Train one unit, leave ``model.pt`` + ``done.json`` (written last: the done marker), then
+    predict every test level (each CSV is atomic, so a killed run redoes only missing ones)."""
+    from lightlab.models.train import predict, save_checkpoint, train
+
+    name, cfg, udir, res_dir, level_splits = item
+    udir = Path(udir)
+    log = log or (lambda m: None)
+    log(f"[{name}] training {cfg.steps} steps x {cfg.batch}")
+    every = max(1, cfg.steps // 5)
+    ck = train(cfg, progress=lambda s, l: log(f"[{name}] step {s + 1}/{cfg.steps} loss {l:.4f}")
+               if (s + 1) % every == 0 else None)
+    save_checkpoint(ck, udir / "model.pt")
+    rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
+           "loss_first10": float(np.mean(ck["losses"][:10])), "loss_last10": float(np.mean(ck["losses"][-10:])),
+           "versions": ck["versions"], "steps": cfg.steps}
+    atomic_write_json(udir / "done.json", rec, pretty=True)
+    _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads)
+    return name
+
+
+def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads) -> list[str]:
+    from lightlab.models.train import predict
+
+    files = []
+    for sp, lv in level_splits:
+        csv = Path(res_dir) / f"{name}_{DATASET_NAME}-test-{lv}.csv"
+        if not (csv.is_file() and Path(str(csv) + ".gates.json").is_file()):
+            predict(Path(udir) / "model.pt", ds_dir, sp, csv, threads=threads)
+        files.append(str(csv))
+    return files
 
 
 def _frame_hw(ds, split: str) -> tuple[int, int]:
@@ -323,22 +381,29 @@ def _plot(res: dict, path: Path) -> None:
     lv = [r["level"] for r in res["levels"]]
     ev = [r.get("ev100") for r in res["levels"]]
     x = ev if all(e is not None for e in ev) else list(range(len(lv)))
-    fig, axes = plt.subplots(1, len(fams), figsize=(5 * len(fams), 3.6), squeeze=False)
-    for ax, fam in zip(axes[0], fams):
-        for key, a in res["aggregate"].items():
-            if a["family"] != fam:
-                continue
-            m = np.array([a["levels"][l]["mean"] for l in lv], float)
-            lo = np.array([a["levels"][l]["t_low"] for l in lv], float)
-            hi = np.array([a["levels"][l]["t_high"] for l in lv], float)
-            ax.plot(x, 100 * m, marker="o", label=a["attention"])
-            if np.all(np.isfinite(lo)):
-                ax.fill_between(x, 100 * lo, 100 * hi, alpha=0.2)
-        ax.set_xticks(x, [f"{l}" for l in lv])
-        ax.set_xlabel("light level (EV100 spacing)" if x is ev else "light level")
-        ax.set_ylabel(f"{res['primary_metric']} (%)")
-        ax.set_title(f"{fam}: mean over seeds, 95% t-CI")
-        ax.legend()
+    units = res.get("metric_units", {})
+    rows = [(res["primary_metric"], {k: a["levels"] for k, a in res["aggregate"].items()})]
+    rows += [(m, per) for m, per in res.get("secondary", {}).items() if units.get(m) == "fraction"][:1]
+    fig, axes = plt.subplots(len(rows), len(fams), figsize=(5 * len(fams), 3.4 * len(rows)), squeeze=False)
+    for ri, (metric, per_var) in enumerate(rows):
+        for ax, fam in zip(axes[ri], fams):
+            for key, levels_ in per_var.items():
+                f, att = key.split("-", 1)
+                if f != fam:
+                    continue
+                m = np.array([levels_[l]["mean"] for l in lv], float)
+                lo = np.array([levels_[l]["t_low"] for l in lv], float)
+                hi = np.array([levels_[l]["t_high"] for l in lv], float)
+                col = {"none": "C0", "eca": "C1", "simam": "C2"}[att]
+                ax.plot(x, 100 * m, marker="o", label=att, color=col)
+                if np.all(np.isfinite(lo)):
+                    ax.fill_between(x, 100 * lo, 100 * hi, alpha=0.2, color=col)
+            ax.set_xticks(x, lv)
+            ax.set_ylim(-2, 102)
+            ax.set_xlabel("light level (EV100 spacing)" if x is ev else "light level")
+            ax.set_ylabel(f"{metric} (%)")
+            ax.set_title(f"{fam}: {metric}, mean over seeds, 95% t-CI", fontsize=9)
+            ax.legend(fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -383,11 +448,23 @@ def render_report(res: dict) -> str:
             if np.isfinite(d["t_high"]) and d["t_high"] < 0:
                 hurt.append(l)
         L.append(f"| {key} | " + " | ".join(cells) + " |")
+        halves = [(a["levels"][l]["diff_vs_baseline"]["t_high"] - a["levels"][l]["diff_vs_baseline"]["t_low"]) / 2
+                  for l in lv]
+        halves = [h for h in halves if np.isfinite(h)]
+        res_note = (f" Resolution: the CI half-width is {100 * min(halves):.1f}-{100 * max(halves):.1f} points, so "
+                    f"smaller effects cannot be seen." if halves else "")
+        base = res["aggregate"][f"{a['family']}-none"]
+        allv = [_num(r["value"]) for x in (a, base) for l in lv for r in x["levels"][l]["per_seed"]]
+        if allv and (max(allv) == min(allv)) and min(allv) in (0.0, 1.0):
+            verdicts.append(f"- **{key}**: {pm} is {min(allv):.0f} for every seed and level of both this variant and "
+                            f"the baseline ({'floor' if min(allv) == 0 else 'ceiling'}): **the study cannot tell "
+                            f"whether it helped**; see the secondary metrics.")
+            continue
         if len(seeds) < 2:
             verdicts.append(f"- **{key}**: one seed only, so no seed-level CI: no claim is made.")
         elif not helped and not hurt:
             verdicts.append(f"- **{key}**: no level where the 95% CI of the paired difference excludes 0: "
-                            f"**it did not measurably help or hurt** with {len(seeds)} seeds.")
+                            f"**it did not measurably help or hurt** with {len(seeds)} seeds." + res_note)
         else:
             parts = []
             if helped:
@@ -395,13 +472,36 @@ def render_report(res: dict) -> str:
             if hurt:
                 parts.append(f"hurt at {', '.join(hurt)}")
             verdicts.append(f"- **{key}**: {' and '.join(parts)} (95% t-CI over {len(seeds)} seeds excludes 0); "
-                            f"no difference resolvable at the other levels. Uncorrected for multiple levels.")
+                            f"no difference resolvable at the other levels. Uncorrected for multiple levels." + res_note)
     L += ["", "## Verdict", ""] + verdicts
     L += ["", "Drops from the reference level (points, mean over seeds, 95% t-CI):", ""]
     for key, a in res["aggregate"].items():
         s = "; ".join(f"{k}: {_fmt(v['mean'])}" + ("" if not np.isfinite(v["t_low"]) else
                       f" [{_fmt(v['t_low'])}, {_fmt(v['t_high'])}]") for k, v in a["drops"].items())
         L.append(f"- {key}: {s}")
+    L += ["", "## Secondary metrics (mean over seeds; paired difference vs baseline with 95% t-CI)", ""]
+    for m, per_var in res.get("secondary", {}).items():
+        unit = res.get("metric_units", {}).get(m, "")
+        rate = unit == "fraction"
+        L += [f"**{m}** ({'points' if rate else unit}; 'inf' medians mean more than half the targets were missed)", "",
+              "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+        for key, levels_ in per_var.items():
+            cells = []
+            for l in lv:
+                e = levels_[l]
+                val = _fmt(e["mean"], False) if rate else (f"{e['mean']:.1f}" if np.isfinite(e["mean"]) else "inf")
+                d = e.get("diff_vs_baseline")
+                if d is not None:
+                    if rate:
+                        ds_ = _fmt(d["mean"]) + ("" if not np.isfinite(d["t_low"]) else
+                                                 f" [{_fmt(d['t_low'])}, {_fmt(d['t_high'])}]")
+                    else:
+                        ds_ = (f"{d['mean']:+.1f}" if np.isfinite(d["mean"]) else "n/a") + (
+                            "" if not np.isfinite(d["t_low"]) else f" [{d['t_low']:+.1f}, {d['t_high']:+.1f}]")
+                    val += f" ({ds_})"
+                cells.append(val)
+            L.append(f"| {key} | " + " | ".join(cells) + " |")
+        L.append("")
     L += ["", "## Cost (measured in this run)", "",
           f"Batch 1, {res['costs'][next(iter(res['costs']))]['threads']} threads, median of "
           f"{res['costs'][next(iter(res['costs']))]['runs']} warm runs per stage; MACs count conv/linear "

@@ -15,9 +15,8 @@ from __future__ import annotations
 import io
 import math
 import platform
-import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -50,7 +49,7 @@ class TrainConfig:
     lr: float = 1e-3
     split: str = "train_L3"
     device: str = "cpu"
-    threads: int = 2
+    threads: int = 1
     placement: str = "post"
     det_px: int = 128
     sel_px: int = 64
@@ -75,6 +74,9 @@ class TrainConfig:
 def setup_determinism(seed: int, threads: int) -> None:
     torch.manual_seed(int(seed))
     torch.use_deterministic_algorithms(True)
+    # Deterministic mode by default NaN-fills every new tensor, which made BN/pooling 25-40x
+    # slower on CPU (measured); the fill only debugs reads of uninitialised memory.
+    torch.utils.deterministic.fill_uninitialized_memory = False
     torch.set_num_threads(int(threads))
 
 
@@ -140,13 +142,18 @@ def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, Objec
             "nearest": torch.tensor(nearest), "angle": torch.tensor(angles, dtype=torch.float32)}
 
 
+def _to(d: dict, dev) -> dict:
+    return {k: (v.to(dev) if torch.is_tensor(v) else v) for k, v in d.items()}
+
+
 def rgb_step_loss(model: RGBPoseModel, b: dict) -> torch.Tensor:
     rec = model.refs[b["obj_id"]]
+    dev = model.device()
     kernels, sel_maps = model.encode_refs(b["obj_id"])
     det = model.detect(b["q"], kernels)
     h, w = det["score"].shape[1:]
-    l_det = detector_loss(det, detector_targets(b["centres"], b["log2_scales"], h, w))
-    sel = model.select(b["crops"], sel_maps, torch.from_numpy(rec["dirs"]).float())
+    l_det = detector_loss(det, _to(detector_targets(b["centres"], b["log2_scales"], h, w), dev))
+    sel = model.select(b["crops"], sel_maps, torch.from_numpy(rec["dirs"]).float().to(dev))
     return l_det + selector_loss(sel, b["view_cos"], b["nearest"], b["angle"])
 
 
@@ -175,15 +182,23 @@ def rgbd_inputs(model: PVNLite, f: Frame, spec: CropSpec, img: np.ndarray, rng: 
                 norm_mm: float, inst: np.ndarray | None = None) -> dict:
     """Resized RGB, N sampled valid-depth points (normalised xyz + rgb) and their pixels."""
     rgb = sample_crop(img, spec)
-    depth = sample_crop(f.depth_mm(), spec, mode="nearest")[0].numpy()
-    h, w = depth.shape
-    valid = np.flatnonzero(depth.ravel() > 0)
+    h, w = spec.out_hw
+    depth_full = f.depth_mm()
+    H, W = depth_full.shape
+    # Each crop pixel takes the depth of its nearest source pixel and is back-projected
+    # through that source pixel with the original K, so the 3D points are exact.
+    vv, uu = np.mgrid[0:h, 0:w]
+    src = np.rint(spec.from_crop(np.stack([uu.ravel(), vv.ravel()], 1))).astype(np.int64)
+    inside = (src[:, 0] >= 0) & (src[:, 0] < W) & (src[:, 1] >= 0) & (src[:, 1] < H)
+    src_c = np.clip(src, 0, [W - 1, H - 1])
+    dep = np.where(inside, depth_full[src_c[:, 1], src_c[:, 0]], 0.0)
+    valid = np.flatnonzero(dep > 0)
     if len(valid) == 0:
         raise DatasetError("image has no valid depth", file=f.depth_path, expected="depth > 0", found="all zero")
     N = model.n_points
     lab = None
     if inst is not None:
-        lab_map = sample_crop(inst, spec, mode="nearest")[0].numpy().astype(np.int64).ravel()
+        lab_map = np.where(inside, inst[src_c[:, 1], src_c[:, 0]], 0).astype(np.int64)
         fg, bg = valid[lab_map[valid] > 0], valid[lab_map[valid] == 0]
         nf = min(N // 2, len(fg)) if len(fg) else 0
         pick = [rng.choice(fg, nf, replace=len(fg) < nf)] if nf else []
@@ -194,8 +209,7 @@ def rgbd_inputs(model: PVNLite, f: Frame, spec: CropSpec, img: np.ndarray, rng: 
     else:
         idx = rng.choice(valid, N, replace=len(valid) < N)
     uv = np.stack([idx % w, idx // w], 1).astype(np.float64)
-    Kc = spec.K_crop(f.K)
-    xyz = backproject(Kc, uv, depth.ravel()[idx])
+    xyz = backproject(f.K, src_c[idx].astype(np.float64), dep[idx])
     med = np.median(xyz, 0)
     col = rgb.permute(1, 2, 0).numpy().reshape(-1, 3)[idx]
     pts = np.concatenate([(xyz - med) / norm_mm, col], 1)
@@ -275,10 +289,10 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     model.train()
     for step in range(cfg.steps):
         if cfg.family == "rgb":
-            b = rgb_batch(model, frames, objects, items, rng, cfg.batch)
+            b = _to(rgb_batch(model, frames, objects, items, rng, cfg.batch), cfg.device)
             loss = rgb_step_loss(model, b)
         else:
-            b = rgbd_batch(model, frames, objects, cls_of, maps, rng, cfg.batch, norm_mm, usable)
+            b = _to(rgbd_batch(model, frames, objects, cls_of, maps, rng, cfg.batch, norm_mm, usable), cfg.device)
             out = model(b["rgb"], b["uvn"], b["pts"])
             loss = pvn_loss(out, b["labels"], b["kp"], b["ctr"])
         opt.zero_grad(set_to_none=True)
@@ -289,7 +303,7 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
         if progress:
             progress(step, losses[-1])
     train_s = time.perf_counter() - t0
-    ckpt = {"config": asdict(cfg), "state_dict": model.state_dict(), "losses": losses,
+    ckpt = {"config": asdict(cfg), "state_dict": {k: v.cpu() for k, v in model.state_dict().items()}, "losses": losses,
             "train_time_s": train_s, "versions": versions(), "objects": _obj_meta(objects),
             "train_split": split, "norm_mm": norm_mm, "cls_of": cls_of}
     if cfg.family == "rgb":
@@ -335,15 +349,17 @@ def format_results_csv(rows: list[dict]) -> str:
 
 
 def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: str | Path,
-            threads: int = 2, device: str = "cpu") -> dict:
+            threads: int = 1, device: str = "cpu") -> dict:
     """Estimate every target of ``split`` (test_targets_bop19.json restricted to the split's
     images, or every GT object if the file is absent); write the CSV atomically. The time
     column is the wall time of all estimates of that image. Returns a summary with the mean
     attention-gate statistics."""
-    torch.set_num_threads(int(threads))
-    torch.use_deterministic_algorithms(True)
+    setup_determinism(0, threads)
     model, ckpt = load_checkpoint(checkpoint)
     model.to(device)
+    if device != "cpu" and cfg_family_rgb(ckpt):
+        for rec in model.refs.values():
+            rec["images"] = rec["images"].to(device)
     cfg = TrainConfig(**ckpt["config"])
     objects = objects_from_meta(ckpt["objects"])
     ds = BopDataset(dataset)
@@ -383,6 +399,10 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
     return summary
 
 
+def cfg_family_rgb(ckpt: dict) -> bool:
+    return ckpt["config"]["family"] == "rgb"
+
+
 def _mean_gates(gates: list[list[dict]]) -> list[dict]:
     acc: dict[str, list] = {}
     for g in gates:
@@ -400,11 +420,12 @@ def _estimate_rgbd(model: PVNLite, f: Frame, objects: dict[int, ObjectInfo], cls
     spec = frame_spec(H, W, model.img_px)
     rng = np.random.default_rng(1000003 * f.scene_id + f.im_id)  # fixed per-image point seed
     d = rgbd_inputs(model, f, spec, img, rng, norm_mm)
-    out = model(d["rgb"][None], d["uvn"][None], d["pts"][None])
-    prob = torch.softmax(out["seg"][0], 0).numpy()  # (C, N)
+    dev = next(model.parameters()).device
+    out = model(d["rgb"][None].to(dev), d["uvn"][None].to(dev), d["pts"][None].to(dev))
+    prob = torch.softmax(out["seg"][0], 0).cpu().numpy()  # (C, N)
     seg = prob.argmax(0)
-    kp = out["kp"][0].numpy() * norm_mm
-    ct = out["ctr"][0].numpy() * norm_mm
+    kp = out["kp"][0].cpu().numpy() * norm_mm
+    ct = out["ctr"][0].cpu().numpy() * norm_mm
     res = []
     for oid in oids:
         c = cls_of.get(oid)

@@ -230,6 +230,16 @@ def _write_marker(root: Path, scene: T.SceneSpec, res) -> None:
                                              "timings_s": res.timings_s}, pretty=True)
 
 
+def _drain(queue, reporter) -> None:
+    import queue as queue_mod
+
+    while True:
+        try:
+            reporter.advance(queue.get_nowait())
+        except queue_mod.Empty:
+            return
+
+
 @dataclass
 class RunSummary:
     root: Path
@@ -283,26 +293,25 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
                 _write_marker(root, scene, res)
                 results.append(asdict(res))
         else:
+            # spawn, never fork: forking a process that runs drjit's thread pool can deadlock
             ctx = mp.get_context("spawn")
-            threads = max(1, (os.cpu_count() or 2) // workers)
-            with mp.Manager() as manager:
-                queue = manager.Queue()
-                with ctx.Pool(workers, initializer=_worker_init,
-                              initargs=(pickle.dumps(plan), variant, threads, queue)) as pool:
-                    pending = [pool.apply_async(_worker_run, (index_of[id(s)], str(root))) for s in todo]
-                    while pending:
-                        while not queue.empty():
-                            reporter.advance(queue.get())
-                        still = []
-                        for job in pending:
-                            if job.ready():
-                                results.append(job.get())  # re-raises worker errors
-                            else:
-                                still.append(job)
-                        pending = still
-                        time.sleep(0.05)
-                    while not queue.empty():
-                        reporter.advance(queue.get())
+            # at least 2: with a single drjit thread, mi.Bitmap's EXR loader deadlocks (drjit 1.5)
+            threads = max(2, (os.cpu_count() or 2) // workers)
+            queue = ctx.Queue()
+            with ctx.Pool(workers, initializer=_worker_init,
+                          initargs=(pickle.dumps(plan), variant, threads, queue)) as pool:
+                pending = [pool.apply_async(_worker_run, (index_of[id(s)], str(root))) for s in todo]
+                while pending:
+                    _drain(queue, reporter)
+                    still = []
+                    for job in pending:
+                        if job.ready():
+                            results.append(job.get())  # re-raises a worker's error here
+                        else:
+                            still.append(job)
+                    pending = still
+                    time.sleep(0.05)
+                _drain(queue, reporter)
 
     remaining = [s for s in all_units if not _marker(root, s).exists()]
     finalized = False

@@ -129,8 +129,12 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     timings["scene_build"] += time.perf_counter() - t0
 
     levels = _levels(plan)
-    writers = {lv.name if lv else None: SceneWriter(out_root, split_name(plan, scene.split, lv), scene.scene_id)
-               for lv in levels}
+    # levels after the first hard-link their (byte-identical) depth and mask files to it
+    first_dir = Path(out_root) / split_name(plan, scene.split, levels[0]) / f"{scene.scene_id:06d}"
+    writers = {lv.name if lv else None: SceneWriter(out_root, split_name(plan, scene.split, lv), scene.scene_id,
+                                                    geometry_from=first_dir if k > 0 else None,
+                                                    coco=plan.output.write_coco, dataset_name=plan.name)
+               for k, lv in enumerate(levels)}
     lighting = plan.lighting
     groups = scene.light_groups
     fixed = fixed_exposure(plan.exposure, lighting) if plan.exposure.mode == "fixed" else None

@@ -201,7 +201,7 @@ class RenderSettings:
     variant: str = "auto"  # resolved to a concrete variant by lightlab.render.variants
     spp: int = 16
     max_depth: int = 12
-    rfilter: str = "gaussian"
+    rfilter: str = "box"  # bit-reproducible on LLVM; gaussian is not (atomic splat order)
     integrator: str = "path"
 
 

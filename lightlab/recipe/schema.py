@@ -309,7 +309,9 @@ class RenderConfig(_Strict):
     variant: str = Field("auto", description="auto | llvm_ad_rgb | scalar_rgb | cuda_ad_rgb | ...spectral")
     spp: int = Field(16, ge=1, le=65536)
     max_depth: int = Field(12, ge=1, le=256, description="path depth; glass needs >= 8")
-    rfilter: Literal["gaussian", "box"] = "gaussian"
+    rfilter: Literal["box", "gaussian"] = Field(
+        "box", description="box is bit-reproducible; gaussian splats across pixels with atomic adds whose "
+        "order varies (last-bit differences between runs)")
 
 
 class ProbeConfig(_Strict):

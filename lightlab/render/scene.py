@@ -36,6 +36,7 @@ SUNSKY_NIT_FACTOR = 72910.0
 # gives pi lux on axis at 1 m (tests/test_render_probe.py pins it).
 PROJECTOR_LUX_PER_SCALE = math.pi
 PROBE_METER_OFFSET_M = 0.03
+PROBE_FILM_PX = 16  # probe camera film side (px); spp is spread over its pixels
 LUMA_REC709 = np.array([0.2126, 0.7152, 0.0722])
 LABEL_BACKGROUND = -1  # background and support
 LABEL_CLUTTER = -2  # distractors / clutter
@@ -119,6 +120,10 @@ class SceneRenderer:
     def __init__(self, scene: SceneSpec, settings: RenderSettings, variant: str, width: int,
                  height: int):
         t0 = time.perf_counter()
+        if variant == "auto":
+            from lightlab.render.variants import resolve_variant
+
+            variant = resolve_variant("auto").variant
         self.spec = scene
         self.settings = settings
         self.variant = variant
@@ -129,6 +134,7 @@ class SceneRenderer:
         import mitsuba as mi
 
         self._mi, self._dr = mi, dr
+        self.mitsuba_version = str(mi.__version__)
         self._jit = not variant.startswith("scalar")
         if settings.rfilter not in ("box", "gaussian"):
             raise LightlabError("unsupported reconstruction filter", where="render.rfilter",
@@ -516,12 +522,20 @@ class SceneRenderer:
         disk_M = _look_at_matrix(p, p + nrm, "probe") @ _scale_matrix(probe.radius_m,
                                                                       probe.radius_m, 1.0)
         meter_M = _look_at_matrix(p + offset * nrm, p, "probe meter")
+        # A tiny perspective camera that sees only the disk, not a 1x1 radiancemeter: with one
+        # pixel, thousands of samples are atomically added from several threads and the sum's
+        # last bits vary run to run; with PROBE_FILM_PX^2 pixels and a box filter every pixel's
+        # few samples are summed in a fixed order, so the probe is bit-reproducible.
+        n_px = PROBE_FILM_PX
+        spp_px = max(1, int(math.ceil(probe.spp / (n_px * n_px))))
+        fov_deg = math.degrees(2.0 * math.atan(0.7 * probe.radius_m / offset))
         d = {"type": "scene", "integrator": self._integrator_dict(),
-             "sensor": {"type": "radiancemeter", "to_world": frames.to_mitsuba_transform(meter_M),
-                        "film": {"type": "hdrfilm", "width": 1, "height": 1,
+             "sensor": {"type": "perspective", "to_world": frames.to_mitsuba_transform(meter_M),
+                        "fov": fov_deg, "fov_axis": "x",
+                        "film": {"type": "hdrfilm", "width": n_px, "height": n_px,
                                  "pixel_format": "rgb", "component_format": "float32",
                                  "rfilter": {"type": "box"}},
-                        "sampler": {"type": "independent", "sample_count": int(probe.spp)}},
+                        "sampler": {"type": "independent", "sample_count": spp_px}},
              "lightlab_probe_disk": {"type": "disk", "to_world": frames.to_mitsuba_transform(disk_M),
                                      "bsdf": {"type": "diffuse",
                                               "reflectance": _rgb((1.0, 1.0, 1.0))}}}
@@ -530,12 +544,13 @@ class SceneRenderer:
                 d[k] = sh
         d.update(self._emitters(group))
         sc = self._load(d, f"probe scene for group {group!r}")
-        rgb = np.array(mi.render(sc, seed=int(seed), spp=int(probe.spp)), dtype=np.float64).ravel()
+        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64).reshape(-1, 3)
+        rgb = img.mean(axis=0)
         if not np.isfinite(rgb).all():
             raise LightlabError("probe render produced non-finite values",
                                 where=f"scene {self.spec.unit_id} view {view.im_id} group {group!r}",
                                 expected="finite radiance", found=str(rgb.tolist()))
-        e_lux = float(math.pi * luminance(rgb[:3]))
+        e_lux = float(math.pi * luminance(rgb))
         self._timer.add("probe", time.perf_counter() - t0)
         return e_lux
 

@@ -279,4 +279,5 @@ def set_thread_count(n: int | None) -> None:
     import drjit as dr
 
     if hasattr(dr, "set_thread_count"):
-        dr.set_thread_count(int(n))
+        # drjit 1.5: with one thread, mi.Bitmap's EXR loader waits forever on the pool
+        dr.set_thread_count(max(2, int(n)))

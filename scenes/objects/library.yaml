@@ -8,6 +8,7 @@ objects:
   description: 'Kitchen knife: polished steel blade, black glossy handle.'
   hard_case: 'thin, mirror-like blade next to a dark glossy handle: saturating speculars, near-invisible
     blade edge in depth, elongated and thin'
+  generator: tools/build_assets.py:build_knife
   parts:
   - name: blade
     file: blade.ply
@@ -33,6 +34,7 @@ objects:
   description: 'Office scissors: two brushed steel blades (one pointed, one blunt), red plastic loops
     of different sizes.'
   hard_case: 'thin metal with holes (loops) and overlapping blades: self-occlusion and specular metal'
+  generator: tools/build_assets.py:build_scissors
   parts:
   - name: blade_a
     file: blade_a.ply
@@ -81,6 +83,7 @@ objects:
   default_obj_id: 3
   description: 'Drinking glass (tumbler): 2 mm wall, thick base, rounded rim.'
   hard_case: 'transparent refractive object: almost no diffuse appearance, background seen through it'
+  generator: tools/build_assets.py:build_glass
   parts:
   - name: glass
     file: glass.ply
@@ -105,6 +108,7 @@ objects:
   default_obj_id: 4
   description: Glazed ceramic mug with a C handle.
   hard_case: glossy white surface that clips first under bright light; handle gives the only yaw cue
+  generator: tools/build_assets.py:build_mug
   parts:
   - name: body
     file: body.ply
@@ -129,6 +133,7 @@ objects:
   default_obj_id: 5
   description: Plain 330 ml aluminium drinks can (no tab, no print).
   hard_case: 'cylindrical polished metal: the image is mostly reflections of the environment'
+  generator: tools/build_assets.py:build_can
   parts:
   - name: body
     file: body.ply
@@ -154,6 +159,7 @@ objects:
   description: M24-like chrome hex nut (36 mm across flats, 19 mm high), chamfered both sides, smooth
     bore (no thread).
   hard_case: small mirror-like machined part with 12 discrete symmetries (6-fold about Z and flips)
+  generator: tools/build_assets.py:build_hexnut
   parts:
   - name: nut
     file: nut.ply
@@ -347,6 +353,7 @@ objects:
   description: 'Europlug (CEE 7/16) style mains plug: white glossy body with cable stub, two nickel-plated
     4 mm pins.'
   hard_case: 'small thin metal pins on a bright glossy body: tiny specular features, white clipping'
+  generator: tools/build_assets.py:build_plug
   parts:
   - name: body
     file: body.ply
@@ -379,6 +386,7 @@ objects:
   default_obj_id: 8
   description: Smooth glossy organic figurine (body blob and head with a nose), blue glossy plastic.
   hard_case: 'textureless smooth glossy shape without symmetry: only shading and silhouette cues'
+  generator: tools/build_assets.py:build_figurine (seed 20240601)
   parts:
   - name: body
     file: body.ply

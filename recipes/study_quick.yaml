@@ -1,0 +1,17 @@
+# Quick study (smoke scale): baseline vs ECA vs SimAM for both model families, 2 seeds,
+# XS width, a few steps. Renders recipes/study_quick_dataset.yaml first (about a minute).
+#   lightlab study recipes/study_quick.yaml --out out/study_quick
+# Far too little training for any conclusion: it exercises the whole protocol end to end.
+name: studyquick
+dataset: {recipe: study_quick_dataset.yaml}
+variants:
+  - {family: rgb, attention: none}
+  - {family: rgb, attention: eca}
+  - {family: rgb, attention: simam}
+  - {family: rgbd, attention: none}
+  - {family: rgbd, attention: eca}
+  - {family: rgbd, attention: simam}
+seeds: [0, 1]
+training: {width: XS, steps: 12, batch: 4, lr: 0.001, threads: 1, workers: 2, n_points: 256}
+eval: {n_boot: 500, boot_seed: 0, primary_metric: add_0.1d}
+cost: {runs: 50}
