@@ -114,10 +114,13 @@ def test_thread_count():
 
     before = dr.thread_count()
     try:
-        variants.set_thread_count(1)
-        assert dr.thread_count() == 1
+        variants.set_thread_count(3)
+        assert dr.thread_count() == 3
         variants.set_thread_count(None)  # leaves it alone
-        assert dr.thread_count() == 1
+        assert dr.thread_count() == 3
+        # one drjit thread deadlocks mi.Bitmap's EXR loader (drjit 1.5): 2 is the floor
+        variants.set_thread_count(1)
+        assert dr.thread_count() == 2
     finally:
         dr.set_thread_count(before)
     with pytest.raises(LightlabError):

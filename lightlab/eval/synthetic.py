@@ -1,7 +1,10 @@
 """A tiny BOP scenewise dataset with known geometry, for evaluator tests and benchmarks.
 
 It holds only what the evaluator reads (models, cameras, GT, GT info, targets, the
-lightlab sidecars); no images are rendered (``camera.json`` gives the image size).
+lightlab sidecars); no images are rendered (``camera.json`` gives the image size), so the
+``scene_gt_info`` entries are fixed placeholders (visib_fract 0.9). Models, camera, targets
+and ``lightlab_info.json`` are written by the shared :mod:`lightlab.bop.synthetic` /
+:mod:`lightlab.bop.writer` code.
 """
 
 from __future__ import annotations
@@ -9,11 +12,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import ConvexHull
-from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
-from lightlab.io.atomic import atomic_write_bytes, atomic_write_json
+from lightlab.bop.synthetic import centred_K, mesh_model, write_lightlab_info
+from lightlab.bop.writer import write_camera_json, write_models, write_test_targets
+from lightlab.io.atomic import atomic_write_json
 
 DEFAULT_LEVELS = (("L1", 10.0), ("L2", 100.0), ("L3", 1000.0), ("L4", 10000.0), ("L5", 100000.0))
 
@@ -40,20 +43,6 @@ def make_mesh(kind: str, size_mm: float = 100.0, detail: int = 2):
     return m
 
 
-def models_info_entry(verts_mm: np.ndarray, symmetries_continuous=None, symmetries_discrete=None) -> dict:
-    """BOP ``models_info`` entry: bbox and diameter (max vertex distance, via hull vertices)."""
-    hull = verts_mm[ConvexHull(verts_mm).vertices]
-    lo, hi = verts_mm.min(axis=0), verts_mm.max(axis=0)
-    info = {"diameter": float(pdist(hull).max()),
-            "min_x": float(lo[0]), "min_y": float(lo[1]), "min_z": float(lo[2]),
-            "size_x": float(hi[0] - lo[0]), "size_y": float(hi[1] - lo[1]), "size_z": float(hi[2] - lo[2])}
-    if symmetries_continuous:
-        info["symmetries_continuous"] = symmetries_continuous
-    if symmetries_discrete:
-        info["symmetries_discrete"] = symmetries_discrete
-    return info
-
-
 def write_synthetic_dataset(root: str | Path, rng: np.random.Generator, *, levels=DEFAULT_LEVELS,
                             reference: str = "L3", n_scenes: int = 3, n_images: int = 4,
                             objects=("box", "cylinder"), duplicate_obj: int | None = None,
@@ -62,32 +51,25 @@ def write_synthetic_dataset(root: str | Path, rng: np.random.Generator, *, level
     geometry). Object ids are 1..len(objects). With ``duplicate_obj`` every image holds two
     instances of that object. Returns the root."""
     root = Path(root)
-    fx = fy = 600.0 * width / 640.0
-    cx, cy = width / 2 - 0.5, height / 2 - 0.5
-    K = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
-    atomic_write_json(root / "camera.json", {"width": width, "height": height, "fx": fx, "fy": fy,
-                                             "cx": cx, "cy": cy, "depth_scale": 1.0})
-    infos = {}
+    K = centred_K(width, height, 600.0 * width / 640.0)
+    write_camera_json(root, K, width, height, 1.0)
+    models = []
     for oi, kind in enumerate(objects, start=1):
         mesh = make_mesh(kind, detail=detail)
-        sym = [{"axis": [0, 0, 1], "offset": [0, 0, 0]}] if kind == "cylinder" else None
-        infos[oi] = models_info_entry(np.asarray(mesh.vertices), sym)
-        ply = mesh.export(file_type="ply", encoding="ascii")
-        ply = ply.encode() if isinstance(ply, str) else ply
-        for sub in ("models", "models_eval"):
-            atomic_write_bytes(root / sub / f"obj_{oi:06d}.ply", ply)
-    for sub in ("models", "models_eval"):
-        atomic_write_json(root / sub / "models_info.json", infos)
-    atomic_write_json(root / "lightlab_info.json", {
-        "levels": [{"id": n, "illuminance_lux": lux, "ev100": float(np.log2(0.4 * lux))} for n, lux in levels],
-        "reference": reference}, pretty=True)
+        sym = [{"axis": [0, 0, 1], "offset": [0, 0, 0]}] if kind == "cylinder" else ()
+        models.append(mesh_model(oi, mesh.vertices, mesh.faces, name=kind, vertex_normals=mesh.vertex_normals,
+                                 symmetries_continuous=sym))
+    write_models(root, models)
+    # "reference" as well as the pipeline's "reference_level": older readers look for it.
+    write_lightlab_info(root, [{"id": n, "lux": lux} for n, lux in levels], reference, reference=reference)
+    cam_K = K.reshape(9).tolist()
 
     targets = []
     geometry = {}
     for sc in range(n_scenes):
         cams, gts, ginfo = {}, {}, {}
         for im in range(n_images):
-            cams[str(im)] = {"cam_K": K, "depth_scale": 1.0}
+            cams[str(im)] = {"cam_K": cam_K, "depth_scale": 1.0}
             lst, inf = [], []
             obj_list = list(range(1, len(objects) + 1))
             if duplicate_obj is not None:
@@ -104,7 +86,7 @@ def write_synthetic_dataset(root: str | Path, rng: np.random.Generator, *, level
             for obj in sorted(set(obj_list)):
                 targets.append({"scene_id": sc, "im_id": im, "obj_id": obj, "inst_count": obj_list.count(obj)})
         geometry[sc] = (cams, gts, ginfo)
-    atomic_write_json(root / "test_targets_bop19.json", targets)
+    write_test_targets(root, targets)
     for li, (name, lux) in enumerate(levels):
         for sc, (cams, gts, ginfo) in geometry.items():
             d = root / f"test_{name}" / f"{sc:06d}"

@@ -25,6 +25,7 @@ import torch
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError, LightlabError
+from lightlab.eval.results import HEADER as RESULTS_HEADER, format_results_row
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from lightlab.models.attention import ATTENTION_KINDS, gate_stats
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
@@ -339,12 +340,10 @@ def objects_from_meta(meta: dict) -> dict[int, ObjectInfo]:
 
 # ---------------------------------------------------------------------------- prediction
 def format_results_csv(rows: list[dict]) -> str:
-    """BOP19 results CSV: scene_id,im_id,obj_id,score,R (9 row-major, spaces),t (3, mm),time (s)."""
-    lines = ["scene_id,im_id,obj_id,score,R,t,time"]
-    for r in rows:
-        R = " ".join(f"{v:.9g}" for v in np.asarray(r["R"]).ravel())
-        t = " ".join(f"{v:.9g}" for v in np.asarray(r["t"]).ravel())
-        lines.append(f"{r['scene_id']},{r['im_id']},{r['obj_id']},{r['score']:.6g},{R},{t},{r['time']:.6f}")
+    """BOP19 results CSV (header + one :func:`lightlab.eval.results.format_results_row` line per
+    estimate): scene_id,im_id,obj_id,score,R (9 row-major, spaces),t (3, mm),time (s)."""
+    lines = [RESULTS_HEADER] + [format_results_row(r["scene_id"], r["im_id"], r["obj_id"], r["score"], r["R"],
+                                                   r["t"], r["time"]) for r in rows]
     return "\n".join(lines) + "\n"
 
 
