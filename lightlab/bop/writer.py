@@ -184,7 +184,7 @@ class SceneWriter:
 
     def __init__(self, root: str | os.PathLike, split: str, scene_id: int, *,
                  geometry_from: str | os.PathLike | None = None, coco: bool = True,
-                 dataset_name: str = "lightlab"):
+                 dataset_name: str = "lightlab", encode_cache: dict | None = None):
         if not str(split) or "/" in str(split):
             raise ValueError(f"bad split name {split!r}")
         self.root = Path(root)
@@ -201,6 +201,21 @@ class SceneWriter:
         self._coco_images: list[dict] = []
         self._coco_anns: list[dict] = []
         self._obj_ids: set[int] = set()
+        # shared by the writers of sibling light levels: geometry PNGs are encoded once
+        self._encode_cache = encode_cache
+
+    def _encoded(self, rel: str, source: np.ndarray, make) -> bytes:
+        """PNG bytes for ``source``, reusing a sibling level's encoding of the very same
+        array object (identity, not equality, so a stale entry can never match)."""
+        cache = self._encode_cache
+        if cache is not None:
+            hit = cache.get(rel)
+            if hit is not None and hit[0] is source:
+                return hit[1]
+        data = make()
+        if cache is not None:
+            cache[rel] = (source, data)
+        return data
 
     def _put(self, rel: str, data: bytes, *, geometry: bool) -> Path:
         dst = self.dir / rel
@@ -251,14 +266,16 @@ class SceneWriter:
                          "px_count_visib": int(i["px_count_visib"]),
                          "visib_fract": float(i["visib_fract"])} for i in infos]
         name = f"{im_id:06d}"
-        self._put(f"depth/{name}.png", png_bytes(depth), geometry=True)
+        rel = f"depth/{name}.png"
+        self._put(rel, self._encoded(rel, depth_uint16, lambda: png_bytes(depth)), geometry=True)
         for gt_id, (m, mv) in enumerate(zip(masks, masks_visib)):
-            for sub, arr in (("mask", m), ("mask_visib", mv)):
-                arr = np.asarray(arr, dtype=bool)
+            for sub, src in (("mask", m), ("mask_visib", mv)):
+                arr = np.asarray(src, dtype=bool)
                 if arr.shape != (h, w):
                     raise ValueError(f"image {im_id} gt {gt_id}: {sub} is {arr.shape}, depth is {(h, w)}")
-                self._put(f"{sub}/{name}_{gt_id:06d}.png", png_bytes(arr.astype(np.uint8) * 255),
-                          geometry=True)
+                rel = f"{sub}/{name}_{gt_id:06d}.png"
+                data = self._encoded(rel, src, lambda a=arr: png_bytes(a.astype(np.uint8) * 255))
+                self._put(rel, data, geometry=True)
         if rgb_uint8 is not None:
             rgb = np.asarray(rgb_uint8)
             if rgb.dtype != np.uint8 or rgb.shape[:2] != (h, w):

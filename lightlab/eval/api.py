@@ -281,6 +281,16 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
     rate_metrics = [n for n in metric_names if METRICS[n].kind != "median"]
     binary_metrics = [n for n in metric_names if METRICS[n].kind == "binary"]
 
+    def paired(name: str, a: tuple[str, str], b: tuple[str, str]) -> dict:
+        """Paired bootstrap difference a - b of metric ``name`` for ``(method, split)`` keys
+        (same units, same bootstrap weights), plus McNemar of b vs a for binary metrics."""
+        d = reps[(*a, name)] - reps[(*b, name)]
+        lo, hi = S.percentile_ci(d)
+        ent = {"diff": _finite(point[(*a, name)] - point[(*b, name)]), "ci_low": _finite(lo), "ci_high": _finite(hi)}
+        if name in binary_metrics:
+            ent["mcnemar"] = S.mcnemar(values[b[0]][b[1]][name] > 0.5, values[a[0]][a[1]][name] > 0.5)
+        return ent
+
     out_methods = {}
     for m in methods:
         lv_out = {}
@@ -327,12 +337,8 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
                 if sp == ref_sp or sp not in values[m]:
                     continue
                 for name in metric_names:
-                    d = reps[(m, sp, name)] - reps[(m, ref_sp, name)]
-                    lo, hi = S.percentile_ci(d)
-                    ent = {"diff": _finite(point[(m, sp, name)] - point[(m, ref_sp, name)]),
-                           "ci_low": _finite(lo), "ci_high": _finite(hi)}
-                    if name in binary_metrics:
-                        ent["mcnemar"] = S.mcnemar(values[m][ref_sp][name] > 0.5, values[m][sp][name] > 0.5)
+                    ent = paired(name, (m, sp), (m, ref_sp))
+                    if "mcnemar" in ent:
                         fam.append(ent["mcnemar"])
                     vs_ref.setdefault(r["level"], {})[name] = ent
             for mc, ph in zip(fam, S.holm([x["p"] for x in fam])):
@@ -357,12 +363,8 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
             if sp not in values[m] or sp not in values[baseline]:
                 continue
             for name in metric_names:
-                d = reps[(m, sp, name)] - reps[(baseline, sp, name)]
-                lo, hi = S.percentile_ci(d)
-                ent = {"diff": _finite(point[(m, sp, name)] - point[(baseline, sp, name)]),
-                       "ci_low": _finite(lo), "ci_high": _finite(hi)}
-                if name in binary_metrics:
-                    ent["mcnemar"] = S.mcnemar(values[baseline][sp][name] > 0.5, values[m][sp][name] > 0.5)
+                ent = paired(name, (m, sp), (baseline, sp))
+                if "mcnemar" in ent:
                     fam.append(ent["mcnemar"])
                 comp.setdefault(r["level"], {})[name] = ent
         comparisons[m] = comp

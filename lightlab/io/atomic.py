@@ -89,6 +89,9 @@ def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
     return content
 
 
+PNG_COMPRESS_LEVEL = 3  # zlib 3: ~2.5x faster than 6 for ~12% larger RGB files
+
+
 def png_bytes(image: np.ndarray) -> bytes:
     """Encode a uint8 (H,W), (H,W,3) or uint16 (H,W) array as PNG bytes.
 
@@ -108,7 +111,7 @@ def png_bytes(image: np.ndarray) -> bytes:
     else:
         raise ValueError(f"PNG needs uint8 or uint16, got {arr.dtype}")
     buf = io.BytesIO()
-    im.save(buf, format="PNG", compress_level=6)
+    im.save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
     return buf.getvalue()
 
 

@@ -47,6 +47,24 @@ def probe_seeds(view: T.ViewSpec) -> tuple[int, int]:
     return int(a), int(b)
 
 
+def sensor_prnu_map(plan: T.DatasetPlan, width: int, height: int) -> np.ndarray | None:
+    """The sensor's fixed photo-response non-uniformity pattern: a property of the
+    camera, so one pattern (seeded by the recipe seed) serves every image."""
+    from lightlab.camera.sensor import prnu_pattern
+
+    if not plan.sensor.noise or plan.sensor.prnu <= 0:
+        return None
+    key = (plan.seed, width, height, plan.sensor.prnu)
+    if key not in _PRNU_CACHE:
+        rng = np.random.default_rng(np.random.SeedSequence([plan.seed % (2**63), 0x5052_4E55]))
+        _PRNU_CACHE.clear()
+        _PRNU_CACHE[key] = prnu_pattern((height, width, 3), plan.sensor.prnu, rng)
+    return _PRNU_CACHE[key]
+
+
+_PRNU_CACHE: dict = {}
+
+
 def develop_levels(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, images: dict, unit_lux: dict,
                    check_lux: dict, masks_visib: list, fixed_exposure_value, render_record: dict):
     """For each light level: mix the unit-scale group renders, check the achieved
@@ -87,7 +105,8 @@ def develop_levels(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, im
         radiance = ph.mix_groups(images, scales)
         exposure = fixed if fixed is not None else auto_exposure(radiance, plan.exposure, union_mask)
         rng = np.random.default_rng(np.random.SeedSequence([view.noise_seed, li]))
-        cap = capture(radiance, exposure, plan.sensor, rng, K=view.K, noise_seed=view.noise_seed)
+        cap = capture(radiance, exposure, plan.sensor, rng, K=view.K, noise_seed=view.noise_seed,
+                      prnu_map=sensor_prnu_map(plan, view.width, view.height))
         stats = image_stats(radiance, cap, vis_masks)
         group_record = {}
         for light in scene.lights:
@@ -131,9 +150,11 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     levels = _levels(plan)
     # levels after the first hard-link their (byte-identical) depth and mask files to it
     first_dir = Path(out_root) / split_name(plan, scene.split, levels[0]) / f"{scene.scene_id:06d}"
+    encode_cache: dict = {}
     writers = {lv.name if lv else None: SceneWriter(out_root, split_name(plan, scene.split, lv), scene.scene_id,
                                                     geometry_from=first_dir if k > 0 else None,
-                                                    coco=plan.output.write_coco, dataset_name=plan.name)
+                                                    coco=plan.output.write_coco, dataset_name=plan.name,
+                                                    encode_cache=encode_cache)
                for k, lv in enumerate(levels)}
     lighting = plan.lighting
     groups = scene.light_groups

@@ -528,6 +528,40 @@ class SceneRenderer:
         # few samples are summed in a fixed order, so the probe is bit-reproducible.
         n_px = PROBE_FILM_PX
         spp_px = max(1, int(math.ceil(probe.spp / (n_px * n_px))))
+        sc, params = self._probe_scene(group, probe, offset, n_px, spp_px, disk_M, meter_M)
+        # per-view update of the cached probe scene (opaque: no kernel recompilation)
+        for key, M in (("sensor.to_world", meter_M), ("lightlab_probe_disk.to_world", disk_M)):
+            if self._jit:
+                T = mi.Transform4f(np.asarray(M, dtype=np.float64).tolist())
+                self._dr.make_opaque(T)
+                params[key] = T
+            else:
+                params[key] = frames.to_mitsuba_transform(M)
+        params.update()
+        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64).reshape(-1, 3)
+        rgb = img.mean(axis=0)
+        if not np.isfinite(rgb).all():
+            raise LightlabError("probe render produced non-finite values",
+                                where=f"scene {self.spec.unit_id} view {view.im_id} group {group!r}",
+                                expected="finite radiance", found=str(rgb.tolist()))
+        e_lux = float(math.pi * luminance(rgb))
+        self._timer.add("probe", time.perf_counter() - t0)
+        return e_lux
+
+    def _probe_scene(self, group: str, probe: ProbeSpec, offset: float, n_px: int, spp_px: int,
+                     disk_M: np.ndarray, meter_M: np.ndarray):
+        """The probe scene of ``group``, built once per renderer and probe setting; returns
+        (scene, traverse params). Callers always set the transforms through the params, so the
+        first call and later ones take the same (opaque) path and agree to the last bit."""
+        # A tiny perspective camera that sees only the disk, not a 1x1 radiancemeter: with one
+        # pixel, thousands of samples are atomically added from several threads and the sum's
+        # last bits vary run to run; with n_px^2 pixels and a box filter every pixel's few
+        # samples are summed in a fixed order, so the probe is bit-reproducible.
+        mi = self._mi
+        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px)
+        cache = self.__dict__.setdefault("_probe_scenes", {})
+        if key in cache:
+            return cache[key]
         fov_deg = math.degrees(2.0 * math.atan(0.7 * probe.radius_m / offset))
         d = {"type": "scene", "integrator": self._integrator_dict(),
              "sensor": {"type": "perspective", "to_world": frames.to_mitsuba_transform(meter_M),
@@ -544,15 +578,8 @@ class SceneRenderer:
                 d[k] = sh
         d.update(self._emitters(group))
         sc = self._load(d, f"probe scene for group {group!r}")
-        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64).reshape(-1, 3)
-        rgb = img.mean(axis=0)
-        if not np.isfinite(rgb).all():
-            raise LightlabError("probe render produced non-finite values",
-                                where=f"scene {self.spec.unit_id} view {view.im_id} group {group!r}",
-                                expected="finite radiance", found=str(rgb.tolist()))
-        e_lux = float(math.pi * luminance(rgb))
-        self._timer.add("probe", time.perf_counter() - t0)
-        return e_lux
+        cache[key] = (sc, mi.traverse(sc))
+        return cache[key]
 
     # ------------------------------------------------------------------ info
     @property
