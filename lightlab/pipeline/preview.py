@@ -60,9 +60,11 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
         _, _, masks_visib = compute_gt_info(depth_png, plan.output.depth_scale, view.K, gt.object_dist_3x_mm,
                                             plan.output.delta_mm)
         images = {g: renderer.render_group(view, g) for g in scene.light_groups}
-        a, b = probe_seeds(view)
-        unit = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, a) for g in scene.light_groups}
-        check = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, b) for g in scene.light_groups}
+        a, _ = probe_seeds(view)
+        readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, a, 2)
+                    for g in scene.light_groups}
+        unit = {g: r[0] for g, r in readings.items()}
+        check = {g: r[1] for g, r in readings.items()}
         # a preview must show the sweep even where the probe is noisy: widen the tolerance
         loose = dataclasses.replace(plan, lighting=dataclasses.replace(plan.lighting, tolerance_ev=10.0)) \
             if plan.lighting else plan

@@ -129,6 +129,34 @@ def develop_levels(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, im
         yield level, radiance, cap, stats, record, err_ev
 
 
+def _develop_and_write(plan, scene, view, images, unit_lux, check_lux, masks_visib, masks, infos, gt_poses,
+                       depth_png, fixed, render_record, writers, result, timings, on_image, n_levels) -> None:
+    """Camera/sensor and writes of one view, for every level (runs on the output thread)."""
+    depth_scale = plan.output.depth_scale
+    t = time.perf_counter()
+    developed = develop_levels(plan, scene, view, images, unit_lux, check_lux, masks_visib, fixed,
+                               render_record)
+    for level, radiance, cap, stats, record, err_ev in developed:
+        timings["camera"] += time.perf_counter() - t
+        key = level.name if level else None
+        if err_ev is not None:
+            result.achieved_error_ev.setdefault(key, []).append(float(err_ev))
+        result.clip_frac.setdefault(key, []).append(float(stats.get("clip_frac") or 0.0))
+        result.dark_frac.setdefault(key, []).append(float(stats.get("dark_frac") or 0.0))
+
+        t = time.perf_counter()
+        t_w2c_mm = np.asarray(view.t_w2c_m, float) * 1000.0
+        writers[key].add_image(view.im_id, view.K, view.R_w2c, t_w2c_mm, depth_scale, gt_poses, infos,
+                               masks, masks_visib, depth_png, rgb_uint8=cap.rgb8,
+                               hdr_float32=radiance.astype(np.float32) if plan.output.write_exr else None,
+                               light_record=record)
+        timings["write"] += time.perf_counter() - t
+        result.n_images += 1
+        t = time.perf_counter()
+    if on_image is not None:
+        on_image(n_levels)
+
+
 def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant: str,
                 on_image=None) -> UnitResult:
     """Render and write every image of ``scene``; returns timings and checks.
@@ -168,6 +196,10 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     except Exception:  # pragma: no cover
         pass
 
+    from concurrent.futures import ThreadPoolExecutor
+
+    output_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lightlab-output")
+    pending = None
     for view in scene.views:
         t = time.perf_counter()
         gt = renderer.ground_truth(view)
@@ -186,34 +218,27 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
         timings["render"] += time.perf_counter() - t
 
         t = time.perf_counter()
-        seed_cal, seed_check = probe_seeds(view)
-        unit_lux = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, seed_cal) for g in groups}
-        check_lux = {g: renderer.probe_group(view, g, plan.probe, scene.probe_position_m, seed_check)
-                     for g in groups}
+        # one probe render per group gives two independent readings: calibrate with the first,
+        # verify the achieved level with the second (so "achieved" is measured, not echoed)
+        seed_probe, _ = probe_seeds(view)
+        readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed_probe, 2)
+                    for g in groups}
+        unit_lux = {g: r[0] for g, r in readings.items()}
+        check_lux = {g: r[1] for g, r in readings.items()}
         timings["probe"] += time.perf_counter() - t
 
-        t = time.perf_counter()
-        developed = develop_levels(plan, scene, view, images, unit_lux, check_lux, masks_visib, fixed,
-                                   render_record)
-        for level, radiance, cap, stats, record, err_ev in developed:
-            timings["camera"] += time.perf_counter() - t
-            key = level.name if level else None
-            if err_ev is not None:
-                result.achieved_error_ev.setdefault(key, []).append(float(err_ev))
-            result.clip_frac.setdefault(key, []).append(float(stats.get("clip_frac") or 0.0))
-            result.dark_frac.setdefault(key, []).append(float(stats.get("dark_frac") or 0.0))
-
-            t = time.perf_counter()
-            t_w2c_mm = np.asarray(view.t_w2c_m, float) * 1000.0
-            writers[key].add_image(view.im_id, view.K, view.R_w2c, t_w2c_mm, depth_scale, gt_poses, infos,
-                                   masks, masks_visib, depth_png, rgb_uint8=cap.rgb8,
-                                   hdr_float32=radiance.astype(np.float32) if plan.output.write_exr else None,
-                                   light_record=record)
-            timings["write"] += time.perf_counter() - t
-            result.n_images += 1
-            t = time.perf_counter()
-        if on_image is not None:
-            on_image(len(levels))
+        # Develop and write this view on a helper thread while the next view renders: numpy,
+        # zlib and drjit all release the GIL, so CPU-side output work hides behind mi.render.
+        # One thread keeps the writes in order; every result is seeded per view, so the bytes
+        # do not depend on timing.
+        if pending is not None:
+            pending.result()
+        pending = output_pool.submit(_develop_and_write, plan, scene, view, images, unit_lux, check_lux,
+                                     masks_visib, masks, infos, gt_poses, depth_png, fixed, render_record,
+                                     writers, result, timings, on_image, len(levels))
+    if pending is not None:
+        pending.result()
+    output_pool.shutdown(wait=True)
 
     t = time.perf_counter()
     for w in writers.values():

@@ -503,6 +503,14 @@ class SceneRenderer:
     # ------------------------------------------------------------------ probe
     def probe_group(self, view: ViewSpec, group: str, probe: ProbeSpec, position_m,
                     seed: int) -> float:
+        """One probe reading (lux); see :meth:`probe_group_estimates`."""
+        return self.probe_group_estimates(view, group, probe, position_m, seed, 1)[0]
+
+    def probe_group_estimates(self, view: ViewSpec, group: str, probe: ProbeSpec, position_m,
+                              seed: int, n_estimates: int = 2) -> list[float]:
+        """``n_estimates`` statistically independent probe readings (lux) from one render:
+        the probe film is ``n_estimates`` blocks side by side, each with ``probe.spp``
+        samples of its own (calibrate with one, verify with another at no extra launch)."""
         """Illuminance (lux) of ``group`` at unit scale on a white Lambertian disk at
         ``position_m`` facing the camera of ``view``: E = pi * Y, read by a radiancemeter a
         few cm in front of the disk (works for delta lights, unlike ``irradiancemeter``)."""
@@ -528,7 +536,10 @@ class SceneRenderer:
         # few samples are summed in a fixed order, so the probe is bit-reproducible.
         n_px = PROBE_FILM_PX
         spp_px = max(1, int(math.ceil(probe.spp / (n_px * n_px))))
-        sc, params = self._probe_scene(group, probe, offset, n_px, spp_px, disk_M, meter_M)
+        n_est = int(n_estimates)
+        if n_est < 1:
+            raise LightlabError("n_estimates must be >= 1", where="probe", expected=">= 1", found=str(n_est))
+        sc, params = self._probe_scene(group, probe, offset, n_px, spp_px, disk_M, meter_M, n_est)
         # per-view update of the cached probe scene (opaque: no kernel recompilation)
         for key, M in (("sensor.to_world", meter_M), ("lightlab_probe_disk.to_world", disk_M)):
             if self._jit:
@@ -538,18 +549,18 @@ class SceneRenderer:
             else:
                 params[key] = frames.to_mitsuba_transform(M)
         params.update()
-        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64).reshape(-1, 3)
-        rgb = img.mean(axis=0)
-        if not np.isfinite(rgb).all():
+        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_est n_px, 3)
+        if not np.isfinite(img).all():
             raise LightlabError("probe render produced non-finite values",
                                 where=f"scene {self.spec.unit_id} view {view.im_id} group {group!r}",
-                                expected="finite radiance", found=str(rgb.tolist()))
-        e_lux = float(math.pi * luminance(rgb))
+                                expected="finite radiance", found="NaN/inf")
+        blocks = img.reshape(n_px, n_est, n_px, 3)
+        readings = [float(math.pi * luminance(blocks[:, k].reshape(-1, 3).mean(axis=0))) for k in range(n_est)]
         self._timer.add("probe", time.perf_counter() - t0)
-        return e_lux
+        return readings
 
     def _probe_scene(self, group: str, probe: ProbeSpec, offset: float, n_px: int, spp_px: int,
-                     disk_M: np.ndarray, meter_M: np.ndarray):
+                     disk_M: np.ndarray, meter_M: np.ndarray, n_est: int = 1):
         """The probe scene of ``group``, built once per renderer and probe setting; returns
         (scene, traverse params). Callers always set the transforms through the params, so the
         first call and later ones take the same (opaque) path and agree to the last bit."""
@@ -558,15 +569,17 @@ class SceneRenderer:
         # last bits vary run to run; with n_px^2 pixels and a box filter every pixel's few
         # samples are summed in a fixed order, so the probe is bit-reproducible.
         mi = self._mi
-        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px)
+        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px, n_est)
         cache = self.__dict__.setdefault("_probe_scenes", {})
         if key in cache:
             return cache[key]
-        fov_deg = math.degrees(2.0 * math.atan(0.7 * probe.radius_m / offset))
+        # the whole n_est:1 view must lie on the disk: half-diagonal 0.9 r
+        half_h = 0.9 * probe.radius_m / math.sqrt(n_est * n_est + 1.0)
+        fov_deg = math.degrees(2.0 * math.atan(half_h / offset))
         d = {"type": "scene", "integrator": self._integrator_dict(),
              "sensor": {"type": "perspective", "to_world": frames.to_mitsuba_transform(meter_M),
-                        "fov": fov_deg, "fov_axis": "x",
-                        "film": {"type": "hdrfilm", "width": n_px, "height": n_px,
+                        "fov": fov_deg, "fov_axis": "y",
+                        "film": {"type": "hdrfilm", "width": n_px * n_est, "height": n_px,
                                  "pixel_format": "rgb", "component_format": "float32",
                                  "rfilter": {"type": "box"}},
                         "sampler": {"type": "independent", "sample_count": spp_px}},
