@@ -509,8 +509,9 @@ class SceneRenderer:
     def probe_group_estimates(self, view: ViewSpec, group: str, probe: ProbeSpec, position_m,
                               seed: int, n_estimates: int = 2) -> list[float]:
         """``n_estimates`` statistically independent probe readings (lux) from one render:
-        the probe film is ``n_estimates`` blocks side by side, each with ``probe.spp``
-        samples of its own (calibrate with one, verify with another at no extra launch)."""
+        the probe film's pixels are dealt to the estimates in a checkerboard, so every
+        estimate covers the whole disk (a striped projector edge crossing the disk affects
+        all alike) with about ``probe.spp`` samples of its own."""
         """Illuminance (lux) of ``group`` at unit scale on a white Lambertian disk at
         ``position_m`` facing the camera of ``view``: E = pi * Y, read by a radiancemeter a
         few cm in front of the disk (works for delta lights, unlike ``irradiancemeter``)."""
@@ -535,10 +536,10 @@ class SceneRenderer:
         # last bits vary run to run; with PROBE_FILM_PX^2 pixels and a box filter every pixel's
         # few samples are summed in a fixed order, so the probe is bit-reproducible.
         n_px = PROBE_FILM_PX
-        spp_px = max(1, int(math.ceil(probe.spp / (n_px * n_px))))
         n_est = int(n_estimates)
         if n_est < 1:
             raise LightlabError("n_estimates must be >= 1", where="probe", expected=">= 1", found=str(n_est))
+        spp_px = max(1, int(math.ceil(n_est * probe.spp / (n_px * n_px))))
         sc, params = self._probe_scene(group, probe, offset, n_px, spp_px, disk_M, meter_M, n_est)
         # per-view update of the cached probe scene (opaque: no kernel recompilation)
         for key, M in (("sensor.to_world", meter_M), ("lightlab_probe_disk.to_world", disk_M)):
@@ -549,13 +550,14 @@ class SceneRenderer:
             else:
                 params[key] = frames.to_mitsuba_transform(M)
         params.update()
-        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_est n_px, 3)
+        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_px, 3)
         if not np.isfinite(img).all():
             raise LightlabError("probe render produced non-finite values",
                                 where=f"scene {self.spec.unit_id} view {view.im_id} group {group!r}",
                                 expected="finite radiance", found="NaN/inf")
-        blocks = img.reshape(n_px, n_est, n_px, 3)
-        readings = [float(math.pi * luminance(blocks[:, k].reshape(-1, 3).mean(axis=0))) for k in range(n_est)]
+        yy, xx = np.mgrid[0:n_px, 0:n_px]
+        owner = (xx + yy) % n_est
+        readings = [float(math.pi * luminance(img[owner == k].mean(axis=0))) for k in range(n_est)]
         self._timer.add("probe", time.perf_counter() - t0)
         return readings
 
@@ -569,17 +571,17 @@ class SceneRenderer:
         # last bits vary run to run; with n_px^2 pixels and a box filter every pixel's few
         # samples are summed in a fixed order, so the probe is bit-reproducible.
         mi = self._mi
-        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px, n_est)
+        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px)
         cache = self.__dict__.setdefault("_probe_scenes", {})
         if key in cache:
             return cache[key]
-        # the whole n_est:1 view must lie on the disk: half-diagonal 0.9 r
-        half_h = 0.9 * probe.radius_m / math.sqrt(n_est * n_est + 1.0)
-        fov_deg = math.degrees(2.0 * math.atan(half_h / offset))
+        # the whole square view lies on the disk: half-diagonal 0.9 r
+        half_side = 0.9 * probe.radius_m / math.sqrt(2.0)
+        fov_deg = math.degrees(2.0 * math.atan(half_side / offset))
         d = {"type": "scene", "integrator": self._integrator_dict(),
              "sensor": {"type": "perspective", "to_world": frames.to_mitsuba_transform(meter_M),
                         "fov": fov_deg, "fov_axis": "y",
-                        "film": {"type": "hdrfilm", "width": n_px * n_est, "height": n_px,
+                        "film": {"type": "hdrfilm", "width": n_px, "height": n_px,
                                  "pixel_format": "rgb", "component_format": "float32",
                                  "rfilter": {"type": "box"}},
                         "sampler": {"type": "independent", "sample_count": spp_px}},
