@@ -90,7 +90,8 @@ def adds_mm(R_e, t_e, R_g, t_g, pts_mm, tree: ModelTree | None = None) -> np.nda
         R_rel = RT @ R_g[sl]                                           # R^T R
         t_rel = (RT @ (t_g[sl] - t_e[sl])[:, :, None])[:, :, 0]        # R^T (t - t^)
         q = transform_pts(pts, R_rel, t_rel)
-        dist, _ = tree.tree.query(q.reshape(-1, 3), k=1, workers=1)
+        # workers=-1: the queries are independent, so use every core (exact, same result)
+        dist, _ = tree.tree.query(q.reshape(-1, 3), k=1, workers=-1)
         out[sl] = dist.reshape(q.shape[0], -1).mean(axis=1)
     return out
 
