@@ -11,7 +11,6 @@ import importlib
 import json
 import sys
 import warnings
-from pathlib import Path
 
 from lightlab import __version__
 from lightlab.errors import USER_ERROR_EXIT_CODE, LightlabError

@@ -8,7 +8,7 @@ expected* and *what was found*.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 USER_ERROR_EXIT_CODE = 2
 

@@ -187,3 +187,18 @@ def test_rerun_with_other_recipe_refuses(tiny, tmp_path, capsys):
     other = write_recipe(tmp_path, tiny_recipe(seed=99))
     assert main(["render", str(other), "--out", str(out), "--quiet"]) == 2
     assert "different recipe" in capsys.readouterr().err
+
+
+def test_auto_exposure_tracks_the_level(tmp_path):
+    """Auto exposure meters each image: EV100 follows the level (13.3 stops from L1 to L5)
+    and the bright level no longer clips the way fixed exposure does."""
+    recipe = write_recipe(tmp_path, tiny_recipe(**{"camera.exposure": {"mode": "auto"},
+                                                   "splits.test.scenes": 1}))
+    out = tmp_path / "auto"
+    _render(recipe, out)
+    rec = {lv: read_json(out / f"test_{lv}" / "000000" / "scene_light.json")["0"] for lv in ("L1", "L3", "L5")}
+    assert all(r["exposure"]["mode"] == "auto" for r in rec.values())
+    ev = {lv: r["exposure"]["ev100"] for lv, r in rec.items()}
+    assert ev["L5"] - ev["L1"] == pytest.approx(np.log2(1e4), abs=0.5)
+    assert rec["L1"]["exposure"]["iso"] > rec["L5"]["exposure"]["iso"]
+    assert rec["L5"]["stats"]["clip_frac"] < 0.5

@@ -33,9 +33,8 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     write the level-by-view contact sheet; returns the PNG path."""
     from PIL import Image, ImageDraw
 
-    from lightlab.bop.gt_info import compute_gt_info, quantize_depth
     from lightlab.camera.exposure import fixed_exposure
-    from lightlab.pipeline.unit import develop_levels, probe_seeds
+    from lightlab.pipeline.unit import develop_levels, render_view_inputs
     from lightlab.plan.build import plan_from_file
     from lightlab.render.scene import SceneRenderer
     from lightlab.render.variants import resolve_variant, set_variant
@@ -55,22 +54,13 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     rows = []
     labels = []
     for view in vs:
-        gt = renderer.ground_truth(view)
-        depth_png, _ = quantize_depth(gt.depth_z_mm, plan.output.depth_scale)
-        _, _, masks_visib = compute_gt_info(depth_png, plan.output.depth_scale, view.K, gt.object_dist_3x_mm,
-                                            plan.output.delta_mm)
-        images = {g: renderer.render_group(view, g) for g in scene.light_groups}
-        a, _ = probe_seeds(view)
-        readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, a, 2)
-                    for g in scene.light_groups}
-        unit = {g: r[0] for g, r in readings.items()}
-        check = {g: r[1] for g, r in readings.items()}
+        vi = render_view_inputs(plan, scene, view, renderer)
         # a preview must show the sweep even where the probe is noisy: widen the tolerance
         loose = dataclasses.replace(plan, lighting=dataclasses.replace(plan.lighting, tolerance_ev=10.0)) \
             if plan.lighting else plan
         tiles, row_labels = [], []
-        for level, _rad, cap, stats, record, _err in develop_levels(loose, scene, view, images, unit, check,
-                                                                     masks_visib, fixed, {}):
+        for level, _rad, cap, stats, record, _err in develop_levels(loose, scene, view, vi.images, vi.unit_lux,
+                                                                     vi.check_lux, vi.masks_visib, fixed, {}):
             tiles.append(cap.rgb8)
             name = level.name if level else "abs"
             row_labels.append(f"{name} {record['achieved_illuminance_lux']:.3g} lx  "

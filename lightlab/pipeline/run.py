@@ -22,7 +22,6 @@ import multiprocessing as mp
 import os
 import platform
 import shutil
-import sys
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
@@ -264,7 +263,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
     import pickle
 
     from lightlab.pipeline.progress import ProgressReporter
-    from lightlab.render.variants import resolve_variant, set_thread_count, set_variant
+    from lightlab.render.variants import resolve_variant, set_variant
 
     root = Path(out_dir)
     t_start = time.perf_counter()

@@ -129,6 +129,47 @@ def develop_levels(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, im
         yield level, radiance, cap, stats, record, err_ev
 
 
+@dataclass
+class ViewInputs:
+    """Everything the camera and the writers need from the renderer for one view."""
+
+    depth_png: np.ndarray
+    depth_clipped_px: int
+    infos: list
+    masks: list
+    masks_visib: list
+    images: dict  # group -> (H, W, 3) float32 linear radiance at unit scale
+    unit_lux: dict  # group -> calibration probe reading (lux at unit scale)
+    check_lux: dict  # group -> independent verification reading
+
+
+def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, renderer,
+                       timings: dict | None = None) -> ViewInputs:
+    """Ray-cast ground truth, render each light group once, probe each group (two
+    independent readings per render: calibrate with one, verify with the other, so the
+    achieved level is measured, not echoed). ``timings`` accumulates seconds per stage."""
+    from lightlab.bop.gt_info import compute_gt_info, quantize_depth
+
+    timings = timings if timings is not None else defaultdict(float)
+    depth_scale = plan.output.depth_scale
+    t = time.perf_counter()
+    gt = renderer.ground_truth(view)
+    depth_png, n_clipped = quantize_depth(gt.depth_z_mm, depth_scale)
+    infos, masks, masks_visib = compute_gt_info(depth_png, depth_scale, view.K, gt.object_dist_3x_mm,
+                                                plan.output.delta_mm)
+    timings["ground_truth"] += time.perf_counter() - t
+    t = time.perf_counter()
+    images = {g: renderer.render_group(view, g) for g in scene.light_groups}
+    timings["render"] += time.perf_counter() - t
+    t = time.perf_counter()
+    seed_probe, _ = probe_seeds(view)
+    readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed_probe, 2)
+                for g in scene.light_groups}
+    timings["probe"] += time.perf_counter() - t
+    return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images,
+                      {g: r[0] for g, r in readings.items()}, {g: r[1] for g, r in readings.items()})
+
+
 def _develop_and_write(plan, scene, view, images, unit_lux, check_lux, masks_visib, masks, infos, gt_poses,
                        depth_png, fixed, render_record, writers, result, timings, on_image, n_levels) -> None:
     """Camera/sensor and writes of one view, for every level (runs on the output thread)."""
@@ -163,7 +204,6 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
 
     ``on_image(n)`` is called after each view with the number of images written.
     """
-    from lightlab.bop.gt_info import compute_gt_info, quantize_depth
     from lightlab.bop.writer import SceneWriter
     from lightlab.camera.exposure import fixed_exposure
     from lightlab.plan.geometry import pose_m2c
@@ -185,9 +225,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
                                                     encode_cache=encode_cache)
                for k, lv in enumerate(levels)}
     lighting = plan.lighting
-    groups = scene.light_groups
     fixed = fixed_exposure(plan.exposure, lighting) if plan.exposure.mode == "fixed" else None
-    depth_scale = plan.output.depth_scale
     render_record = {"variant": variant, "spp": plan.render.spp, "max_depth": plan.render.max_depth,
                      "integrator": plan.render.integrator, "rfilter": plan.render.rfilter}
     try:
@@ -201,31 +239,12 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     output_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lightlab-output")
     pending = None
     for view in scene.views:
-        t = time.perf_counter()
-        gt = renderer.ground_truth(view)
-        depth_png, n_clipped = quantize_depth(gt.depth_z_mm, depth_scale)
-        result.depth_clipped_px += int(n_clipped)
-        infos, masks, masks_visib = compute_gt_info(depth_png, depth_scale, view.K, gt.object_dist_3x_mm,
-                                                    plan.output.delta_mm)
+        vi = render_view_inputs(plan, scene, view, renderer, timings)
+        result.depth_clipped_px += vi.depth_clipped_px
         gt_poses = []
         for inst in scene.annotated:
             R_m2c, t_m2c_mm = pose_m2c(view.R_w2c, view.t_w2c_m, inst.R_m2w, inst.t_m2w_m)
             gt_poses.append((inst.model.obj_id, R_m2c, t_m2c_mm))
-        timings["ground_truth"] += time.perf_counter() - t
-
-        t = time.perf_counter()
-        images = {g: renderer.render_group(view, g) for g in groups}
-        timings["render"] += time.perf_counter() - t
-
-        t = time.perf_counter()
-        # one probe render per group gives two independent readings: calibrate with the first,
-        # verify the achieved level with the second (so "achieved" is measured, not echoed)
-        seed_probe, _ = probe_seeds(view)
-        readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed_probe, 2)
-                    for g in groups}
-        unit_lux = {g: r[0] for g, r in readings.items()}
-        check_lux = {g: r[1] for g, r in readings.items()}
-        timings["probe"] += time.perf_counter() - t
 
         # Develop and write this view on a helper thread while the next view renders: numpy,
         # zlib and drjit all release the GIL, so CPU-side output work hides behind mi.render.
@@ -233,9 +252,9 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
         # do not depend on timing.
         if pending is not None:
             pending.result()
-        pending = output_pool.submit(_develop_and_write, plan, scene, view, images, unit_lux, check_lux,
-                                     masks_visib, masks, infos, gt_poses, depth_png, fixed, render_record,
-                                     writers, result, timings, on_image, len(levels))
+        pending = output_pool.submit(_develop_and_write, plan, scene, view, vi.images, vi.unit_lux, vi.check_lux,
+                                     vi.masks_visib, vi.masks, vi.infos, gt_poses, vi.depth_png, fixed,
+                                     render_record, writers, result, timings, on_image, len(levels))
     if pending is not None:
         pending.result()
     output_pool.shutdown(wait=True)

@@ -171,7 +171,7 @@ def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple,
 def read_recipe_text(path: str | Path) -> tuple[dict, str]:
     path = Path(path)
     if not path.is_file():
-        raise RecipeError(f"recipe file not found", file=str(path), expected="a YAML file")
+        raise RecipeError("recipe file not found", file=str(path), expected="a YAML file")
     text = path.read_text(encoding="utf-8")
     try:
         raw = yaml.safe_load(text)
