@@ -75,8 +75,10 @@ def stable_poses(vertices_m, faces, n_max: int = 8) -> list[tuple[np.ndarray, fl
     key = (_mesh_key(verts, faces_arr), int(n_max))
     if key not in _STABLE_CACHE:
         hull = _hull_mesh(verts)
-        tfs, probs = trimesh.poses.compute_stable_poses(
-            hull, center_mass=hull.center_mass, sigma=0.0, n_samples=1, threshold=0.0, seed=0)
+        # trimesh takes sqrt of tiny negative round-off for faces seen edge-on; harmless
+        with np.errstate(invalid="ignore"):
+            tfs, probs = trimesh.poses.compute_stable_poses(
+                hull, center_mass=hull.center_mass, sigma=0.0, n_samples=1, threshold=0.0, seed=0)
         probs = np.asarray(probs, dtype=np.float64)
         order = np.argsort(-probs, kind="stable")
         rots = [np.asarray(tfs[i][:3, :3], dtype=np.float64) for i in order]
