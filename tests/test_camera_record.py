@@ -14,6 +14,7 @@ from lightlab.lighting.photometry import (
 from lightlab.plan.types import ExposureSettings, LightingPlan, LightSpec, SensorSettings
 
 TOP_KEYS = {"level", "target_illuminance_lux", "achieved_illuminance_lux", "achieved_error_ev",
+            "target_ev100", "achieved_ev100",
             "key_to_ambient_stops", "projector_fraction", "groups", "exposure", "sensor", "optics",
             "tone", "stats", "render"}
 EXPOSURE_KEYS = {"mode", "ev100", "f_number", "exposure_time_s", "iso", "gain", "bias_ev", "metering"}
@@ -81,3 +82,15 @@ def test_record_deterministic_and_rounded():
     assert a["exposure"]["metering"] == "iso" and a["exposure"]["mode"] == "auto"
     assert round_floats({"x": 1.23456789, "n": float("nan"), "t": (np.float32(2.5), np.int64(3))}) == \
         {"x": 1.23457, "n": None, "t": [2.5, 3]}
+
+
+def test_record_ev100_of_levels():
+    """EV100 = log2(0.4 E): 1000 lux is 8.64, 10 lux is 2.0."""
+    from lightlab.camera.record import light_record
+    from lightlab.camera.exposure import fixed_exposure
+    from lightlab.plan.types import ExposureSettings, LightLevel
+
+    exp = fixed_exposure(ExposureSettings(mode="fixed", fixed_ev100=8.0), None)
+    rec = light_record(LightLevel("L1", 10.0), 10.0, 1000.0, {}, exp, {}, {}, "srgb", {}, {}, 0.0, 0.0)
+    assert rec["target_ev100"] == 2.0
+    assert abs(rec["achieved_ev100"] - 8.64386) < 1e-4

@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from lightlab.camera.exposure import Exposure
+from lightlab.lighting.photometry import ev100_from_lux
 from lightlab.plan.types import LightLevel, LightSpec
 
 SIGNIFICANT_DIGITS = 6
@@ -93,6 +94,9 @@ def light_record(level: LightLevel | None, target_lux: float | None, achieved_lu
         "level": level.name if level is not None else None,
         "target_illuminance_lux": target_lux,
         "achieved_illuminance_lux": achieved_lux,
+        # incident-meter EV100 of the illuminance at the objects: E = 2.5 * 2^EV100
+        "target_ev100": float(ev100_from_lux(target_lux)) if target_lux and target_lux > 0 else None,
+        "achieved_ev100": float(ev100_from_lux(achieved_lux)) if achieved_lux and achieved_lux > 0 else None,
         "achieved_error_ev": error_ev,
         "key_to_ambient_stops": key_to_ambient_stops,
         "projector_fraction": projector_fraction,
