@@ -38,3 +38,28 @@ def test_shard_syntax():
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "render" in capsys.readouterr().out
+
+
+def test_validate_checks_results_files(tmp_path, capsys):
+    """`lightlab validate DIR --results CSV` applies the BOP19 results rules against DIR."""
+    from lightlab.bop.synthetic import make_box_dataset
+
+    root = tmp_path / "boxes"
+    make_box_dataset(root)
+    from lightlab.bop.reader import BopDataset
+
+    ds = BopDataset(root)
+    split = [s for s in ds.splits() if s.startswith("test")][0]
+    sid = ds.scene_ids(split)[0]
+    im_id, gts = next(iter(ds.scene_gt(split, sid).items()))
+    R = " ".join("1" if i % 4 == 0 else "0" for i in range(9))
+    stype = split.split("_", 1)[1] if "_" in split else None
+    name = f"m_boxes-test{'-' + stype if stype else ''}.csv"
+    good = tmp_path / name
+    good.write_text(f"scene_id,im_id,obj_id,score,R,t,time\n{sid},{im_id},{gts[0]['obj_id']},1,{R},0 0 500,0.1\n")
+    assert main(["validate", str(root), "--results", str(good)]) == 0
+    bad = tmp_path / name.replace("m_", "n_")
+    bad.write_text(f"{sid},{im_id},{gts[0]['obj_id']},1,{R},0 0 500\n")
+    assert main(["validate", str(root), "--results", str(bad)]) == 1
+    out = capsys.readouterr().out
+    assert str(bad) in out and "line 1" in out

@@ -1,4 +1,5 @@
-"""``lightlab validate DIR [--full]``: check a BOP dataset folder."""
+"""``lightlab validate DIR [--full] [--results CSV...]``: check a BOP dataset folder
+(and, optionally, results files against it)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ def _run(args: argparse.Namespace) -> int:
 
     # A missing folder raises DatasetError, which the main CLI turns into exit code 2.
     problems = validate_dataset(Path(args.dir), full=args.full, max_images_per_scene=args.max_images)
+    problems += _results_problems(Path(args.dir), args.results or [])
     for p in problems:
         print(p.format())
     if problems:
@@ -19,6 +21,23 @@ def _run(args: argparse.Namespace) -> int:
         return 1
     print(f"{args.dir}: valid BOP dataset, no problems found")
     return 0
+
+
+def _results_problems(root: Path, files: list[str]) -> list:
+    """BOP19 results-CSV rules (bop-format.md section 9), checked by the evaluator's own
+    reader against this dataset: file name, field count, R orthonormal, per-image time."""
+    from lightlab.bop.reader import BopDataset
+    from lightlab.errors import ResultsFileError
+    from lightlab.eval.results import read_results_csv
+
+    problems = []
+    ds = BopDataset(root) if files else None
+    for f in files:
+        try:
+            read_results_csv(f, dataset=ds)
+        except ResultsFileError as exc:
+            problems.extend(exc.problems)
+    return problems
 
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -31,5 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="run the pixel-level checks on every image (default: a sample per scene)")
     p.add_argument("--max-images", type=int, default=8, metavar="N",
                    help="images per scene for the pixel-level checks without --full (default 8)")
+    p.add_argument("--results", nargs="+", metavar="CSV",
+                   help="also check BOP19 results files against this dataset (name, fields, R, time)")
     p.set_defaults(func=_run)
     return p
