@@ -202,3 +202,22 @@ def test_auto_exposure_tracks_the_level(tmp_path):
     assert ev["L5"] - ev["L1"] == pytest.approx(np.log2(1e4), abs=0.5)
     assert rec["L1"]["exposure"]["iso"] > rec["L5"]["exposure"]["iso"]
     assert rec["L5"]["stats"]["clip_frac"] < 0.5
+
+
+def test_absolute_mode_single_split_with_distractor(tmp_path):
+    """`levels: null`: lights at their stated strengths, one plain `test` split, the achieved
+    illuminance still measured and recorded; distractors render but are not annotated."""
+    from lightlab.bop.validate import validate_dataset
+
+    r = tiny_recipe(**{"lighting.levels": None, "camera.exposure": {"mode": "auto"},
+                       "splits.test.scenes": 1, "lighting.groups.key.intensity_cd": 200.0,
+                       "lighting.groups.ambient.scale": 0.5})
+    r["distractors"] = [{"builtin": "figurine"}]
+    out = tmp_path / "abs"
+    _render(write_recipe(tmp_path, r), out)
+    assert (out / "test" / "000000" / "scene_gt.json").is_file()
+    assert not (out / "test_L3").exists()
+    rec = read_json(out / "test" / "000000" / "scene_light.json")["0"]
+    assert rec["level"] is None and rec["achieved_illuminance_lux"] > 0
+    assert len(read_json(out / "test" / "000000" / "scene_gt.json")["0"]) == 2
+    assert validate_dataset(out) == []

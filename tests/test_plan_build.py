@@ -124,3 +124,23 @@ def test_plan_objects_rest_on_table_and_levels(tmp_path):
             z = (inst.model.merged_vertices_m() @ inst.R_m2w.T + inst.t_m2w_m)[:, 2]
             assert abs(z.min()) < 1e-9
         assert {g for g in scene.light_groups} == {"ambient", "key"}
+
+
+def test_distractors_and_instance_counts(tmp_path):
+    plan = _plan(tmp_path, tiny_recipe(objects=[{"builtin": "knife", "count": 2}],
+                                       distractors=[{"builtin": "figurine", "material": "gold"}]))
+    for scene in plan.scenes:
+        gt_ids = sorted(i.gt_id for i in scene.instances)
+        assert gt_ids == [-1, 0, 1]
+        distractor = [i for i in scene.instances if i.gt_id == -1][0]
+        assert distractor.model.obj_id == 0 and distractor.model.parts[0].material.conductor == "Au"
+    assert [m.obj_id for m in plan.models] == [1]
+
+
+def test_shipped_recipes_plan(recipes_dir):
+    """Every shipped render recipe validates and plans (not only the demo one)."""
+    for path in sorted(recipes_dir.glob("*.yaml")):
+        if path.name in ("study.yaml", "study_quick.yaml"):
+            continue  # study files have their own schema (lightlab study)
+        plan = plan_from_file(path)
+        assert plan.scenes, path

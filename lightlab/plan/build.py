@@ -107,7 +107,7 @@ def _load_object(ctx: _Ctx, loc: tuple, entry, obj_id: int) -> T.ObjectModel:
                                 f"{_suggest(part_name, part_names)}", expected="one of: " + ", ".join(part_names))
             mat = _material(ctx, loc + ("materials", part_name), spec)
             parts = [dataclasses.replace(p, material=mat) if p.name == part_name else p for p in parts]
-    name = entry.name or model.name
+    name = getattr(entry, "name", None) or model.name
     return dataclasses.replace(model, parts=tuple(parts), name=name)
 
 
