@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from lightlab.models.attention import ECA, SimAM, eca_kernel_size, gate_stats, make_attention
+from lightlab.models.attention import ECA, SimAM, eca_kernel_size, gate_stats, make_attention, recording_gates
 from lightlab.models.backbone import VGGLite, count_parameters
 from lightlab.models.data import CropSpec, sample_crop
 from lightlab.models.geometry import (compose_pose, decode_detection, farthest_point_sampling, inplane_angle,
@@ -37,7 +37,8 @@ def test_eca_identity_kernel_gives_sigmoid_of_mean():
     with torch.no_grad():
         m.conv.weight.copy_(torch.tensor([[[0.0, 1.0, 0.0]]]))
     x = torch.randn(2, 8, 4, 5)
-    y = m(x)
+    with recording_gates():
+        y = m(x)
     expect = x * torch.sigmoid(x.mean(dim=(2, 3)))[:, :, None, None]
     assert torch.allclose(y, expect, atol=1e-7)
     g = torch.sigmoid(x.mean(dim=(2, 3)))
@@ -130,6 +131,9 @@ def test_init_parity_across_variants():
 def test_gate_stats_logged():
     m = VGGLite("XS", "eca")
     m(torch.rand(1, 3, 16, 16))
+    assert gate_stats(m) == []  # off by default: no cost outside predict
+    with recording_gates():
+        m(torch.rand(1, 3, 16, 16))
     st = gate_stats(m)
     assert len(st) == 4 and all(0 < s["mean"] < 1 for s in st)
 
@@ -243,3 +247,12 @@ def test_crop_sampling_matches_mapping():
     X = np.array([10.0, -3.0, 200.0])
     p = (K @ X)[:2] / X[2]
     assert np.allclose(spec0.to_crop(p)[0], (spec0.K_crop(K) @ X)[:2] / X[2])
+
+
+def test_simam_inference_path_equals_training_formula():
+    m = SimAM()
+    x = torch.randn(2, 5, 6, 7) * 3 + 1
+    with torch.no_grad():
+        fast = m(x.clone())
+    slow = x * m.gate(x)
+    assert torch.allclose(fast, slow, rtol=1e-6, atol=1e-6)

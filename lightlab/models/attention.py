@@ -36,12 +36,33 @@ def eca_kernel_size(channels: int, gamma: float = 2.0, b: float = 1.0) -> int:
     return max(k, 1)
 
 
+_RECORDING = {"on": False}
+
+
+class recording_gates:
+    """Context manager: while active, ECA/SimAM modules keep the mean/std of their last
+    gate. Off by default, because for SimAM (a full-size gate) the two extra reductions
+    cost as much as the attention itself and would distort latency and training time."""
+
+    def __enter__(self):
+        self._prev = _RECORDING["on"]
+        _RECORDING["on"] = True
+        return self
+
+    def __exit__(self, *exc):
+        _RECORDING["on"] = self._prev
+        return False
+
+
 class _GateStats:
-    """Mixin: remember mean/std of the most recent gate (detached floats)."""
+    """Mixin: remember mean/std of the most recent gate (detached floats) while
+    :class:`recording_gates` is active."""
 
     last_gate_stats: dict | None = None
 
     def _record(self, gate: torch.Tensor) -> None:
+        if not _RECORDING["on"]:
+            return
         with torch.no_grad():
             g = gate.detach().float()
             self.last_gate_stats = {"mean": float(g.mean()), "std": float(g.std(unbiased=False))}
@@ -89,15 +110,27 @@ class SimAM(nn.Module, _GateStats):
         """sigmoid(E_inv), same shape as x."""
         n = x.shape[2] * x.shape[3] - 1
         mu = x.mean(dim=(2, 3), keepdim=True)
-        d = (x - mu).pow(2)
+        d = (x - mu).square()
         v = d.sum(dim=(2, 3), keepdim=True) / max(n, 1)
-        e_inv = d / (4.0 * (v + self.lam)) + 0.5
+        # multiply by a per-channel reciprocal instead of dividing the full-size tensor
+        e_inv = d * (0.25 / (v + self.lam)) + 0.5
         return torch.sigmoid(e_inv)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not torch.is_grad_enabled() and not _RECORDING["on"]:
+            return self._forward_inplace(x)
         g = self.gate(x)
         self._record(g)
         return x * g
+
+    def _forward_inplace(self, x: torch.Tensor) -> torch.Tensor:
+        """The same formula with one temporary, for inference (no autograd graph to keep):
+        SimAM is memory-bound on CPU, so passes over the activation are what it costs."""
+        n = x.shape[2] * x.shape[3] - 1
+        g = x - x.mean(dim=(2, 3), keepdim=True)
+        g.square_()
+        scale = 0.25 / (g.sum(dim=(2, 3), keepdim=True) / max(n, 1) + self.lam)
+        return g.mul_(scale).add_(0.5).sigmoid_().mul_(x)
 
 
 def make_attention(kind: str, channels: int, **kw) -> nn.Module:

@@ -27,7 +27,7 @@ from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError, LightlabError
 from lightlab.eval.results import HEADER as RESULTS_HEADER, format_results_row
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
-from lightlab.models.attention import ATTENTION_KINDS, gate_stats
+from lightlab.models.attention import ATTENTION_KINDS, gate_stats, recording_gates
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
                                   frame_spec, load_frames, load_objects, sample_crop, visib_mask)
 from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z
@@ -381,13 +381,15 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
         f = by_key[key]
         t0 = time.perf_counter()
         ests = []
-        if cfg.family == "rgb":
-            for oid in per_image[key]:
-                if oid in model.refs:
-                    R, t, s = estimate_rgb(model, f, objects[oid], cache)
-                    ests.append((oid, R, t, s))
-        else:
-            ests = _estimate_rgbd(model, f, objects, cls_of, per_image[key], ckpt["norm_mm"])
+        # gate statistics are logged per image (the time includes that small cost)
+        with recording_gates():
+            if cfg.family == "rgb":
+                for oid in per_image[key]:
+                    if oid in model.refs:
+                        R, t, s = estimate_rgb(model, f, objects[oid], cache)
+                        ests.append((oid, R, t, s))
+            else:
+                ests = _estimate_rgbd(model, f, objects, cls_of, per_image[key], ckpt["norm_mm"])
         dt = time.perf_counter() - t0
         gates.append(gate_stats(model))
         for oid, R, t, s in ests:
