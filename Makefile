@@ -2,6 +2,7 @@
 #   make quickstart   set up, render recipes/quickstart.yaml, validate it, draw a contact sheet
 #   make test         set up, run the test suite
 PY ?= python3
+export PY
 OUT ?= out/quickstart
 
 .PHONY: setup quickstart test bench assets
