@@ -122,3 +122,18 @@ def test_ce_and_relce():
     assert S.corruption_error([0.5, 0.5], [1.0, 1.0]) is None
     assert S.relative_corruption_error([0.5, 0.9, 0.7], [0.8, 0.8, 0.8], 1) is None
     assert S.relative_corruption_error([0.5, 0.9, 0.7], [0.2, 0.8, 0.6], 1) == pytest.approx(0.6 / 0.8)
+
+
+def test_wilcoxon_signed_rank_against_scipy_and_missing_pairs():
+    import scipy.stats as sps
+
+    from lightlab.eval.stats import wilcoxon_signed_rank
+
+    ref = np.array([10.0, 12.0, 9.0, 15.0, 11.0, 13.0, np.inf, 8.0])
+    other = np.array([12.5, 12.0, 13.0, 19.0, 10.0, 18.0, 5.0, 14.0])
+    out = wilcoxon_signed_rank(ref, other)
+    d = np.array([2.5, 4.0, 4.0, -1.0, 5.0, 6.0])  # inf pair and the zero difference dropped
+    assert out["n"] == 6
+    assert out["p"] == pytest.approx(sps.wilcoxon(d).pvalue)
+    assert out["median_diff"] == pytest.approx(4.0)
+    assert wilcoxon_signed_rank([1.0, 2.0], [1.0, 2.0])["p"] == 1.0

@@ -289,6 +289,9 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
         ent = {"diff": _finite(point[(*a, name)] - point[(*b, name)]), "ci_low": _finite(lo), "ci_high": _finite(hi)}
         if name in binary_metrics:
             ent["mcnemar"] = S.mcnemar(values[b[0]][b[1]][name] > 0.5, values[a[0]][a[1]][name] > 0.5)
+        elif METRICS[name].kind == "median":
+            # continuous per-target errors: a rank test beside the bootstrap CI of the medians
+            ent["wilcoxon"] = S.wilcoxon_signed_rank(values[b[0]][b[1]][name], values[a[0]][a[1]][name])
         return ent
 
     out_methods = {}

@@ -147,6 +147,23 @@ def mcnemar(success_ref, success_other) -> dict:
     return {"b": b, "c": c, "p": float(sps.chi2.sf(chi2, 1)), "test": "chi2_cc", "chi2": chi2}
 
 
+def wilcoxon_signed_rank(errors_ref, errors_other) -> dict:
+    """Wilcoxon signed-rank test on paired continuous errors (e.g. te in mm, re in deg)
+    of the same targets under two conditions. Pairs where either error is not finite
+    (a missing estimate) are dropped, and so are zero differences (Wilcoxon's rule);
+    ``n`` counts the pairs used. Two-sided; exact for small n (scipy's choice)."""
+    a = np.asarray(errors_ref, dtype=np.float64)
+    o = np.asarray(errors_other, dtype=np.float64)
+    keep = np.isfinite(a) & np.isfinite(o)
+    d = o[keep] - a[keep]
+    d = d[d != 0]
+    if d.size == 0:
+        return {"n": 0, "statistic": None, "p": 1.0, "median_diff": None}
+    res = sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided")
+    return {"n": int(d.size), "statistic": float(res.statistic), "p": float(res.pvalue),
+            "median_diff": float(np.median(d))}
+
+
 def holm(pvalues) -> np.ndarray:
     """Holm step-down adjusted p-values: sorted p_(i), adjusted
     p_(i) = max_{j <= i} min(1, (m - j + 1) p_(j)), returned in the input order."""
