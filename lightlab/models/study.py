@@ -15,6 +15,7 @@ kept in study.json.
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 from typing import Literal
@@ -183,7 +184,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
 
             log(f"rendering dataset from {spec.dataset.recipe} -> {ds_dir}")
             t0 = time.perf_counter()
-            render_recipe(str(study_path.parent / spec.dataset.recipe), str(ds_dir), spec.dataset.overrides or None)
+            # the render is resumable on its own, shows progress, and uses every core
+            render_recipe(str(study_path.parent / spec.dataset.recipe), str(ds_dir), spec.dataset.overrides or None,
+                          workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
             atomic_write_json(marker, {"recipe": spec.dataset.recipe, "render_s": time.perf_counter() - t0}, pretty=True)
         else:
             log(f"reusing rendered dataset {ds_dir}")
