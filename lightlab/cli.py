@@ -156,15 +156,14 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             mod = importlib.import_module(mod_name)
         except ImportError as exc:  # torch missing for the models, say
-            missing = mod_name
             q = sub.add_parser(mod_name.split(".")[1], help=f"(unavailable: {exc})")
-            q.set_defaults(func=lambda a, e=exc, m=missing: _unavailable(m, e))
+            q.set_defaults(func=lambda a, e=exc: _unavailable(e))
             continue
         mod.register(sub)
     return parser
 
 
-def _unavailable(module: str, exc: Exception) -> int:
+def _unavailable(exc: Exception) -> int:
     raise LightlabError(f"this command needs an optional dependency: {exc}",
                         expected="pip install 'lightlab[eval]' (torch==2.13.0)")
 

@@ -18,17 +18,34 @@ import numpy as np
 TMP_SUFFIX = ".lightlab-tmp"
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (fsync'd temp file + ``os.replace``)."""
+def _temp_name(path: Path) -> Path:
+    """The temporary sibling a file is written to before its rename (swept on resume).
+    The thread id keeps the output thread and the main thread apart."""
+    import threading
+
+    return path.with_name(f".{path.name}.{os.getpid()}-{threading.get_ident()}{TMP_SUFFIX}")
+
+
+def atomic_write_via(path: str | os.PathLike, write) -> Path:
+    """Atomic write through a writer that needs a file name: ``write(tmp_path)`` writes
+    the temporary file, which is then fsync'd and renamed onto ``path``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    tmp = _temp_name(path)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (fsync'd temp file + ``os.replace``)."""
+    return atomic_write_via(path, lambda tmp: tmp.write_bytes(data))
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -125,8 +142,8 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
     from PIL import Image
 
     with Image.open(path) as im:
-        if im.mode in ("I;16", "I;16B", "I"):
-            return np.array(im, dtype=np.uint16) if im.mode != "I" else np.array(im).astype(np.uint16)
+        if im.mode.startswith("I"):  # 16-bit depth: I;16 / I;16B, or I from some writers
+            return np.asarray(im).astype(np.uint16)
         return np.array(im)
 
 
@@ -135,23 +152,16 @@ def write_exr_float32(path: str | os.PathLike, rgb: np.ndarray) -> Path:
 
     float32 on purpose: float16 overflows at 65 504 cd/m^2 and the sun is ~1e9.
     """
-    import tempfile
     import OpenEXR
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arr = np.ascontiguousarray(rgb, dtype=np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".exr" + TMP_SUFFIX)
-    os.close(fd)
-    try:
+
+    def write(tmp: Path) -> None:
         with OpenEXR.File(header, {"RGB": arr}) as f:
-            f.write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+            f.write(str(tmp))
+
+    return atomic_write_via(path, write)
 
 
 def read_exr(path: str | os.PathLike) -> np.ndarray:

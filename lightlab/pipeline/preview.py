@@ -51,13 +51,13 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     set_variant(choice.variant)
     renderer = SceneRenderer(scene, plan.render, choice.variant, w, h)
     fixed = fixed_exposure(plan.exposure, plan.lighting) if plan.exposure.mode == "fixed" else None
+    # a preview must show the sweep even where its low-spp probe is noisy: widen the tolerance
+    loose = dataclasses.replace(plan, lighting=dataclasses.replace(plan.lighting, tolerance_ev=10.0)) \
+        if plan.lighting else plan
     rows = []
     labels = []
     for view in vs:
         vi = render_view_inputs(plan, scene, view, renderer)
-        # a preview must show the sweep even where the probe is noisy: widen the tolerance
-        loose = dataclasses.replace(plan, lighting=dataclasses.replace(plan.lighting, tolerance_ev=10.0)) \
-            if plan.lighting else plan
         tiles, row_labels = [], []
         for level, _rad, cap, stats, record, _err in develop_levels(loose, scene, view, vi.images, vi.unit_lux,
                                                                      vi.check_lux, vi.masks_visib, fixed, {}):

@@ -147,7 +147,7 @@ def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneS
     from lightlab.bop.writer import write_test_targets
 
     ds = BopDataset(root)
-    split = _target_split_names(plan, units)[0]
+    split = _targets_split(plan, units)
     scene_ids = [sid for sid in ds.scene_ids(split)] if split in ds.splits() else []
     targets = enumerate_test_targets({sid: ds.scene_gt(split, sid) for sid in scene_ids},
                                      {sid: ds.scene_gt_info(split, sid) for sid in scene_ids})
@@ -182,19 +182,12 @@ def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneS
     atomic_write_json(root / "lightlab_info.json", info, pretty=True)
 
 
-def _target_split_names(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> list[str]:
-    """Splits whose targets go into test_targets_bop19.json, first one used: the
-    test split at the reference level (visibility is geometric, so one level
-    serves all levels)."""
+def _targets_split(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> str:
+    """The split whose visibility gives test_targets_bop19.json: the (first) test split
+    at the reference level; visibility is geometric, so one level serves all levels."""
     bases = sorted({s.split for s in units})
-    test_bases = [b for b in bases if b.startswith("test")] or bases
-    names = []
-    for b in test_bases:
-        if plan.lighting is None:
-            names.append(b)
-        else:
-            names.append(f"{b}_{plan.lighting.reference}")
-    return names
+    base = ([b for b in bases if b.startswith("test")] or bases)[0]
+    return base if plan.lighting is None else f"{base}_{plan.lighting.reference}"
 
 
 # --------------------------------------------------------------------------- workers
@@ -376,7 +369,7 @@ def merge_datasets(sources: list[str], out_dir: str, plan: T.DatasetPlan, varian
             raise LightlabError(f"{src} is not a shard of this recipe", expected=f"plan hash {h}")
         for marker in sorted((src_root / STATE_DIR / "done").glob("*.json")):
             split, scene = marker.stem.rsplit("_", 1)
-            for split_dir in [split] + (plan.split_names(split) if plan.lighting else []):
+            for split_dir in plan.split_names(split):
                 s = src_root / split_dir / scene
                 if s.is_dir():
                     dst = root / split_dir / scene

@@ -39,12 +39,9 @@ def split_name(plan: T.DatasetPlan, base: str, level: T.LightLevel | None) -> st
     return base if level is None else f"{base}_{level.name}"
 
 
-def probe_seeds(view: T.ViewSpec) -> tuple[int, int]:
-    """Two independent probe seeds per view: one calibrates, the other re-measures
-    (so the achieved level is a measurement, not the calibration echoed back)."""
-    ss = np.random.SeedSequence([view.render_seed, view.im_id, 7919])
-    a, b = ss.generate_state(2)
-    return int(a), int(b)
+def probe_seed(view: T.ViewSpec) -> int:
+    """The probe's sampler seed for a view, independent of its render seed."""
+    return int(np.random.SeedSequence([view.render_seed, view.im_id, 7919]).generate_state(1)[0])
 
 
 def sensor_prnu_map(plan: T.DatasetPlan, width: int, height: int) -> np.ndarray | None:
@@ -162,20 +159,19 @@ def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec
     images = {g: renderer.render_group(view, g) for g in scene.light_groups}
     timings["render"] += time.perf_counter() - t
     t = time.perf_counter()
-    seed_probe, _ = probe_seeds(view)
-    readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed_probe, 2)
+    readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, probe_seed(view), 2)
                 for g in scene.light_groups}
     timings["probe"] += time.perf_counter() - t
     return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images,
                       {g: r[0] for g, r in readings.items()}, {g: r[1] for g, r in readings.items()})
 
 
-def _develop_and_write(plan, scene, view, images, unit_lux, check_lux, masks_visib, masks, infos, gt_poses,
-                       depth_png, fixed, render_record, writers, result, timings, on_image, n_levels) -> None:
+def _develop_and_write(plan, scene, view, vi: ViewInputs, gt_poses, fixed, render_record, writers, result,
+                       timings, on_image, n_levels) -> None:
     """Camera/sensor and writes of one view, for every level (runs on the output thread)."""
     depth_scale = plan.output.depth_scale
     t = time.perf_counter()
-    developed = develop_levels(plan, scene, view, images, unit_lux, check_lux, masks_visib, fixed,
+    developed = develop_levels(plan, scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib, fixed,
                                render_record)
     for level, radiance, cap, stats, record, err_ev in developed:
         timings["camera"] += time.perf_counter() - t
@@ -187,8 +183,8 @@ def _develop_and_write(plan, scene, view, images, unit_lux, check_lux, masks_vis
 
         t = time.perf_counter()
         t_w2c_mm = np.asarray(view.t_w2c_m, float) * 1000.0
-        writers[key].add_image(view.im_id, view.K, view.R_w2c, t_w2c_mm, depth_scale, gt_poses, infos,
-                               masks, masks_visib, depth_png, rgb_uint8=cap.rgb8,
+        writers[key].add_image(view.im_id, view.K, view.R_w2c, t_w2c_mm, depth_scale, gt_poses, vi.infos,
+                               vi.masks, vi.masks_visib, vi.depth_png, rgb_uint8=cap.rgb8,
                                hdr_float32=radiance.astype(np.float32) if plan.output.write_exr else None,
                                light_record=record)
         timings["write"] += time.perf_counter() - t
@@ -252,9 +248,8 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
         # do not depend on timing.
         if pending is not None:
             pending.result()
-        pending = output_pool.submit(_develop_and_write, plan, scene, view, vi.images, vi.unit_lux, vi.check_lux,
-                                     vi.masks_visib, vi.masks, vi.infos, gt_poses, vi.depth_png, fixed,
-                                     render_record, writers, result, timings, on_image, len(levels))
+        pending = output_pool.submit(_develop_and_write, plan, scene, view, vi, gt_poses, fixed, render_record,
+                                     writers, result, timings, on_image, len(levels))
     if pending is not None:
         pending.result()
     output_pool.shutdown(wait=True)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
 import warnings
 from pathlib import Path
 
@@ -18,12 +17,9 @@ import numpy as np
 from lightlab.errors import LightlabError, Problem, RecipeError
 from lightlab.plan import types as T
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
+from lightlab.plan.views import shell_direction
 from lightlab.recipe.load import load_recipe, recipe_line_index, yaml_path
 from lightlab.recipe.schema import ROLES, LightConfig, Recipe
-
-DEFAULT_DECADE = {"L1": 10.0, "L2": 100.0, "L3": 1000.0, "L4": 10000.0, "L5": 100000.0}
-LADDER_2K = {"L1": 10.0, "L2": 80.0, "L3": 640.0, "L4": 5120.0, "L5": 40960.0}
-
 
 class _Ctx:
     """Carries the recipe file and its line index so errors can be located."""
@@ -115,8 +111,14 @@ def _levels(ctx: _Ctx, recipe: Recipe) -> T.LightingPlan | None:
     lc = recipe.lighting
     if lc.levels is None:
         return None
-    table = DEFAULT_DECADE if lc.levels == "decade" else LADDER_2K if lc.levels == "2k" else lc.levels
-    levels = tuple(T.LightLevel(name, float(lux)) for name, lux in table.items())
+    from lightlab.lighting.photometry import default_ladder, ladder_2k
+
+    if lc.levels == "decade":
+        levels = default_ladder()
+    elif lc.levels == "2k":
+        levels = ladder_2k()
+    else:
+        levels = tuple(T.LightLevel(name, float(lux)) for name, lux in lc.levels.items())
     names = [lv.name for lv in levels]
     if lc.reference not in names:
         raise ctx.error(("lighting", "reference"), f"reference level `{lc.reference}` is not a level",
@@ -199,11 +201,6 @@ def _unit_color(light: LightConfig, rng: np.random.Generator) -> tuple[tuple[flo
     return tuple(float(c) for c in rgb), cct
 
 
-def _direction(elev_deg: float, azim_deg: float) -> np.ndarray:
-    e, a = math.radians(elev_deg), math.radians(azim_deg)
-    return np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
-
-
 def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.random.Generator,
                       absolute: bool, resolved: dict) -> tuple[T.LightSpec, ...]:
     lights = []
@@ -215,7 +212,7 @@ def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.r
             dist = draw_uniform(rng, lc.distance_m)
             elev = draw_uniform(rng, lc.elevation_deg)
             azim = draw_uniform(rng, lc.azimuth_deg)
-            towards = _direction(elev, azim)
+            towards = shell_direction(elev, azim)
             position = target_m + dist * towards
             name = f"{gname}{i}"
             common = dict(name=name, group=gname, color_rgb=color, cct_k=cct)

@@ -191,7 +191,7 @@ class ProbeSpec:
     camera; E = pi * Y. ``hide_objects`` removes the objects while probing."""
 
     radius_m: float = 0.01
-    spp: int = 1024
+    spp: int = 8192  # 1 probe render per group and view; cheap at any spp
     tolerance_ev: float = 0.05
     hide_objects: bool = True
 

@@ -7,6 +7,7 @@ the valid keys at that place.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import typing
 from pathlib import Path
@@ -79,10 +80,8 @@ def _models_at(loc: tuple) -> list[type[BaseModel]]:
             else:
                 # list index or dict key: stay on the element models
                 nxt.append(cls)
-        # an int/str container key keeps the element type found for the field
+        # a list index or dict key keeps the element type found for the field
         current = [c for c in nxt if isinstance(c, type)] or current
-        if isinstance(part, (int,)):
-            continue
     return current
 
 
@@ -192,7 +191,7 @@ def load_recipe(path: str | Path, overrides: dict | None = None) -> tuple[Recipe
     before validation, so CLI overrides are validated like the file.
     """
     raw, text = read_recipe_text(path)
-    data = _deep_copy(raw)
+    data = copy.deepcopy(raw)
     for dotted, value in (overrides or {}).items():
         _set_dotted(data, dotted, value)
     lines = _line_index(text)
@@ -201,11 +200,6 @@ def load_recipe(path: str | Path, overrides: dict | None = None) -> tuple[Recipe
     except ValidationError as err:
         raise RecipeError(problems_from_validation(err, str(path), lines, data)) from None
     return recipe, raw
-
-
-def _deep_copy(obj):
-    import copy
-    return copy.deepcopy(obj)
 
 
 def _set_dotted(data: dict, dotted: str, value) -> None:
