@@ -3,19 +3,19 @@
 # L1..L5 of recipes/study_dataset.yaml (12 scenes x 10 images x 2 objects = 240 targets/level).
 #   lightlab study recipes/study.yaml --out out/study          (resumable: rerun to continue)
 #
-# Budget (measured 2026-12-13 on the shared 2-core dev machine, 1 torch thread per process,
-# batch 8, 128x96 frames; step s = fwd + bwd + Adam incl. data loading):
-#   rgb  S none / eca / simam: 1.24 / 1.34 / 1.57 s per step
-#   rgbd S none / eca / simam: 0.63 / 0.64 / 0.75 s per step
-#   training: 3 seeds x 300 steps x (sum 6.17 s) = 5 553 s of one core; 2 workers -> ~46 min
-#   render of study_dataset.yaml: 2 min 15 s (measured)
-#   prediction: 34 s per unit for 5 levels (measured, rgbd S) -> 18 units on 2 workers ~6 min
-#   evaluation: 14 s for 2 methods x 5 levels, 2 000 bootstrap (measured) -> 6 calls ~2-3 min
-#   cost table: 6 variants x 50 interleaved runs ~1 min
-#   total ~57 min, under the 90 min limit with ~35 % margin for load.
-# 300 steps x 8 images is ~100x less training than Gen6D/PVN3D: in the pilot (S, 300 steps) the
-# RGB-D model located objects (median te ~15 mm at L3) but not their rotation (ADD-0.1d = 0), so
-# the primary metric is expected at its floor; secondary metrics are reported alongside.
+# Budget (measured 2026-12-13 on the 2-core dev machine, two units training side by side,
+# 1 torch thread each, batch 8, 128x96 frames; step = fwd + bwd + Adam incl. data loading):
+#   rgb  S none: 0.99 s per step (8 of 16 detector and 16 of 32 selector references per step)
+#   rgbd S none: 0.65 s per step
+#   training: 3 seeds x 3 variants x (400 x ~1.0 s + 600 x ~0.65 s) ~ 7 100 s of one core
+#   -> ~60 min on 2 workers; render ~2.5 min; prediction ~35 s per unit (inside the worker);
+#   evaluation + cost table ~5 min: ~70 min in all, under the 90 min limit.
+# Metric choice (fixed before any attention variant was run): a baseline-only pilot at these
+# settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d = 0 at every level for both
+# families (rotation is not learned at ~1 % of the papers' training), so a comparison on
+# ADD-0.1d could only ever read 0 vs 0. The primary metric is therefore the area under the
+# ADD accuracy curve up to 10 cm (the continuous form of ADD that PVN3D reports; pilot
+# baselines at L3: rgb 9 %, rgbd 56 %); ADD-0.1d and the others are reported beside it.
 name: study
 dataset: {recipe: study_dataset.yaml}
 variants:
@@ -26,11 +26,11 @@ variants:
   - {family: rgbd, attention: eca}
   - {family: rgbd, attention: simam}
 seeds: [0, 1, 2]
-training: {width: S, steps: 300, batch: 8, lr: 0.001, threads: 1, workers: 2, placement: post,
-           det_px: 128, img_px: 128, n_points: 512}
+training: {width: S, steps: {rgb: 400, rgbd: 600}, batch: 8, lr: 0.001, threads: 1, workers: 2,
+           placement: post, det_px: 128, img_px: 128, n_points: 512}
 eval:
   n_boot: 2000
   boot_seed: 0
-  primary_metric: add_0.1d
-  secondary_metrics: [add_auc_10cm, te_median_mm, re_median_deg, prj_5]
+  primary_metric: add_auc_10cm
+  secondary_metrics: [add_0.1d, adds_auc_10cm, prj_5, te_median_mm, re_median_deg]
 cost: {runs: 50}

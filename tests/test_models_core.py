@@ -256,3 +256,25 @@ def test_simam_inference_path_equals_training_formula():
         fast = m(x.clone())
     slow = x * m.gate(x)
     assert torch.allclose(fast, slow, rtol=1e-6, atol=1e-6)
+
+
+def test_depth_normals_tilted_plane_and_edges():
+    """Normals of a plane z = 500 + 0.5 x (mm) point towards the camera; pixels beside a depth
+    jump or a hole get a zero normal instead of a bogus one."""
+    from lightlab.models.data import depth_normals
+
+    K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
+    vv, uu = np.mgrid[0:48, 0:64].astype(float)
+    z = 500 / (1 - 0.5 * (uu - 32) / 100)  # the ray X = (u - cx) / f * z meets the plane
+    expected = np.array([0.5, 0.0, -1.0]) / np.linalg.norm([0.5, 0.0, -1.0])
+    n = depth_normals(K, z.astype(np.float32))
+    assert np.abs(n - expected).max() < 1e-4
+    z2 = z.copy()
+    z2[:, 40:] += 200  # occlusion edge between columns 39 and 40
+    z2[10, 10] = 0  # hole
+    n2 = depth_normals(K, z2.astype(np.float32))
+    assert np.all(n2[:, 39] == 0) and np.all(n2[:, 40] == 0)
+    assert np.all(n2[10, 9:12] == 0) and np.all(n2[9:12, 10] == 0)
+    assert np.abs(n2[13:, :38] - expected).max() < 1e-3
+    assert np.allclose(np.linalg.norm(n2[:, 42:], axis=-1), 1, atol=1e-5)
+    assert np.all(n2[:, 42:, 2] < 0)  # still facing the camera

@@ -48,6 +48,39 @@ def test_variants_share_initial_weights_and_batches(toy):
         assert torch.allclose(v.float(), e["state_dict"][k].float(), atol=1e-9), k
 
 
+def test_rgb_batch_reference_subsets(toy):
+    """Each RGB step encodes a subset of the references; the selector targets (nearest view,
+    in-plane angle) are taken inside that subset, and the encoders return one map per index."""
+    from lightlab.models.data import load_frames, load_objects
+    from lightlab.bop.reader import BopDataset
+    from lightlab.models.geometry import inplane_angle, look_at_rotation
+    from lightlab.models.rgb import RGBPoseModel, build_references
+    from lightlab.models.train import rgb_batch
+
+    ds = BopDataset(toy)
+    frames, objects = load_frames(ds, "train_L3"), load_objects(ds)
+    torch.manual_seed(0)
+    model = RGBPoseModel("XS", det_px=64)
+    model.refs = build_references(frames, objects, n_sel=6, n_det=3)
+    items = {oid: [(fi, g) for fi, f in enumerate(frames) for g in f.gts if g["obj_id"] == oid]
+             for oid in model.refs}
+    b = rgb_batch(model, frames, objects, items, np.random.default_rng(0), 3, det_refs=2, sel_refs=4)
+    refs = model.refs[b["obj_id"]]
+    assert len(b["det_idx"]) == 2 and len(b["sel_idx"]) == 4
+    assert set(b["det_idx"]) <= set(range(refs["n_det"])) and len(set(b["sel_idx"])) == 4
+    assert b["view_cos"].shape == (3, 4) and int(b["nearest"].max()) < 4
+    assert torch.equal(b["nearest"], b["view_cos"].argmax(1))
+    kernels, sel = model.encode_refs(b["obj_id"], b["det_idx"], b["sel_idx"])
+    assert all(k.shape[0] == 2 for k in kernels) and sel.shape[0] == 4
+    full_k, full_s = model.encode_refs(b["obj_id"])
+    assert full_s.shape[0] == 6 and full_k[0].shape[0] == 3
+    model.eval()
+    with torch.no_grad():
+        sub = model.encode_refs(b["obj_id"], b["det_idx"], b["sel_idx"])[1]
+        full = model.encode_refs(b["obj_id"])[1]
+    assert torch.allclose(sub, full[torch.as_tensor(b["sel_idx"])], atol=1e-5)
+
+
 @pytest.mark.slow
 def test_loss_decreases(toy):
     ck = train(_cfg(toy, family="rgbd", attention="none", seed=0, steps=20, batch=4, lr=2e-3))
@@ -96,6 +129,16 @@ def test_study_schema_errors(tmp_path):
         load_study(p)
     msg = str(ei.value)
     assert "variants[0].attention" in msg and "training.steps" in msg
+    p.write_text("name: a\ndataset: {dir: .}\nvariants:\n  - {family: rgb, attention: none}\n"
+                 "  - {family: rgbd, attention: none}\nseeds: [0]\ntraining: {steps: {rgb: 5}}\n")
+    with pytest.raises(RecipeError) as ei:
+        load_study(p)
+    assert "rgbd" in str(ei.value) and "training.steps" in str(ei.value)
+    p.write_text("name: a\ndataset: {dir: .}\nvariants:\n  - {family: rgb, attention: none}\n"
+                 "  - {family: rgbd, attention: none}\nseeds: [0]\ntraining: {steps: {rgb: 5, rgbd: 7}}\n")
+    from lightlab.models.study import family_steps
+    spec = load_study(p)
+    assert family_steps(spec.training, "rgb") == 5 and family_steps(spec.training, "rgbd") == 7
     p.write_text("name: a\ndataset: {dir: missing}\nvariants:\n  - {family: rgb, attention: none}\nseeds: [0]\n")
     with pytest.raises(RecipeError) as ei:
         load_study(p)

@@ -18,7 +18,7 @@ from lightlab.models.attention import ECA, SimAM
 from lightlab.models.backbone import count_parameters
 from lightlab.models.geometry import compose_pose
 from lightlab.models.rgb import RGBPoseModel
-from lightlab.models.rgbd import PVNLite, vote_pose
+from lightlab.models.rgbd import POINT_FEATURES, PVNLite, vote_pose
 
 SIMAM_FLOPS_PER_ACT = 8  # models.md: ~8 elementwise FLOPs per activation
 ECA_FLOPS_PER_ACT = 2  # one pooled read (add) + one multiply per activation
@@ -92,7 +92,7 @@ def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dic
     rgb = torch.rand(1, 3, h, model.img_px, generator=g)
     N = model.n_points
     uvn = torch.rand(1, N, 2, generator=g) * 2 - 1
-    pts = torch.rand(1, N, 6, generator=g)
+    pts = torch.rand(1, N, POINT_FEATURES, generator=g)
     rng = np.random.default_rng(seed)
     n_obj = N // 4
     P = rng.normal(0, 20, (n_obj, 3)) + [0, 0, 400]

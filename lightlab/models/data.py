@@ -43,6 +43,7 @@ class Frame:
     depth_scale: float
     _rgb: np.ndarray | None = field(default=None, repr=False)
     _depth: np.ndarray | None = field(default=None, repr=False)
+    _normals: np.ndarray | None = field(default=None, repr=False)
 
     def rgb(self) -> np.ndarray:
         """(H, W, 3) float32 in [0, 1]."""
@@ -61,6 +62,37 @@ class Frame:
                                    expected="a depth PNG beside the RGB", found="none")
             self._depth = read_png(self.depth_path).astype(np.float32) * self.depth_scale
         return self._depth
+
+    def normals(self) -> np.ndarray:
+        """(H, W, 3) camera-frame unit surface normals from the depth map (see
+        :func:`depth_normals`), cached."""
+        if self._normals is None:
+            self._normals = depth_normals(self.K, self.depth_mm())
+        return self._normals
+
+
+def depth_normals(K: np.ndarray, depth_mm: np.ndarray, max_jump: float = 0.05) -> np.ndarray:
+    """Camera-frame unit normals (H, W, 3) of a Z-depth map (mm) by central differences of the
+    back-projected points, oriented towards the camera. Zero where a neighbour has no depth or
+    the depth jumps by more than ``max_jump`` x depth (an occlusion edge, not a surface).
+    PVN3D feeds such normals to its point branch together with xyz and rgb."""
+    H, W = depth_mm.shape
+    vv, uu = np.mgrid[0:H, 0:W].astype(np.float32)
+    z = depth_mm.astype(np.float32)
+    P = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], -1)
+    Pp = np.pad(P, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    zp = np.pad(z, 1, mode="edge")
+    du = Pp[1:-1, 2:] - Pp[1:-1, :-2]
+    dv = Pp[2:, 1:-1] - Pp[:-2, 1:-1]
+    n = np.cross(du, dv)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    neigh = np.stack([zp[1:-1, 2:], zp[1:-1, :-2], zp[2:, 1:-1], zp[:-2, 1:-1]], -1)
+    ok = (z > 0) & (neigh > 0).all(-1) & (np.abs(neigh - z[..., None]).max(-1) <= max_jump * np.maximum(z, 1e-6))
+    ok &= norm[..., 0] > 0
+    n = np.where(ok[..., None], n / np.maximum(norm, 1e-12), 0.0)
+    flip = (n * P).sum(-1) > 0  # towards the camera (the viewing ray is +P)
+    n[flip] *= -1
+    return n.astype(np.float32)
 
 
 def load_objects(ds: BopDataset, n_keypoints: int = 8) -> dict[int, ObjectInfo]:

@@ -110,15 +110,19 @@ class RGBPoseModel(nn.Module):
     def ref_sizes(self) -> list[int]:
         return [max(8, int(round(self.ref_det_px * 2**s / 8)) * 8) for s in REF_SCALES_LOG2]
 
-    def encode_refs(self, obj_id: int) -> tuple[list[torch.Tensor], torch.Tensor]:
-        """Detector kernels per scale (first n_det refs) and selector maps for all refs."""
+    def encode_refs(self, obj_id: int, det_idx=None, sel_idx=None) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Detector kernels per scale and selector maps. By default the first ``n_det`` refs
+        (detector) and all refs (selector); training passes index subsets (``det_idx`` within
+        the first ``n_det``, ``sel_idx`` within all) to encode fewer references per step."""
         rec = self.refs[obj_id]
         imgs = rec["images"].to(self.device())  # (R, 3, sel_px, sel_px) in [0, 1]
+        det_imgs = imgs[: rec["n_det"]] if det_idx is None else imgs[torch.as_tensor(det_idx)]
+        sel_imgs = imgs if sel_idx is None else imgs[torch.as_tensor(sel_idx)]
         kernels = []
         for s in self.ref_sizes():
-            small = F.interpolate(imgs[: rec["n_det"]], size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+            small = F.interpolate(det_imgs, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
             kernels.append(self.backbone(small)[2])
-        sel = self.backbone(imgs)[2]
+        sel = self.backbone(sel_imgs)[2]
         return kernels, sel
 
     def device(self) -> torch.device:

@@ -3,9 +3,10 @@
 Differences from PVN3D (``models.md`` sections 4 and 5.2):
 - RGB branch: VGGLite (1/4 map + upsampled 1/8 map -> 1x1 conv to 128 d) instead of
   PSPNet/ResNet-34; attention none|eca|simam lives only here.
-- Point branch: a shared MLP 6 -> 64 -> 128 on (xyz, rgb) (PointNet), no PointNet++, no
-  compiled ops. xyz are camera-frame points minus the median point, divided by the largest
-  object diameter.
+- Point branch: a shared MLP 9 -> 64 -> 128 on (xyz, rgb, normal) (PointNet; PVN3D's point
+  input is the same 9 channels), no PointNet++, no compiled ops. xyz are camera-frame points
+  minus the median point, divided by the largest object diameter; normals come from the depth
+  map by central differences.
 - Input: the whole frame resized to ``img_px`` wide (K adjusted), N valid-depth points with a
   per-image seed (training: half object, half background). Segmentation has one class per
   object plus background, so one network serves every object of the dataset.
@@ -32,6 +33,9 @@ def backproject(K: np.ndarray, uv: np.ndarray, depth_mm: np.ndarray) -> np.ndarr
     return np.stack([x, y, depth_mm], 1)
 
 
+POINT_FEATURES = 9  # xyz (normalised), rgb, camera-frame normal
+
+
 class PVNLite(nn.Module):
     def __init__(self, n_objects: int, width: str = "S", attention: str = "none",
                  placement: str = "post", n_keypoints: int = 8, img_px: int = 128, n_points: int = 512):
@@ -39,7 +43,7 @@ class PVNLite(nn.Module):
         self.backbone = VGGLite(width, attention, placement)
         _, c4, c8 = self.backbone.channels
         self.rgb_lift = nn.Conv2d(c4 + c8, 128, 1)
-        self.point_mlp = nn.Sequential(nn.Conv1d(6, 64, 1), nn.ReLU(), nn.Conv1d(64, 128, 1), nn.ReLU())
+        self.point_mlp = nn.Sequential(nn.Conv1d(POINT_FEATURES, 64, 1), nn.ReLU(), nn.Conv1d(64, 128, 1), nn.ReLU())
         self.glob = nn.Sequential(nn.Conv1d(256, 256, 1), nn.ReLU())
         self.fuse = nn.Sequential(nn.Conv1d(512, 256, 1), nn.ReLU(), nn.Conv1d(256, 128, 1), nn.ReLU())
         self.n_classes = n_objects + 1
@@ -51,7 +55,7 @@ class PVNLite(nn.Module):
 
     def forward(self, rgb: torch.Tensor, uv_norm: torch.Tensor, pts: torch.Tensor) -> dict:
         """rgb (B, 3, h, w) in [0, 1]; uv_norm (B, N, 2) point pixels in grid_sample coords;
-        pts (B, N, 6) normalised xyz + rgb. Returns seg logits (B, K+1, N), keypoint offsets
+        pts (B, N, 9) normalised xyz, rgb, normal. Returns seg logits (B, K+1, N), keypoint offsets
         (B, N, n_kp, 3) and centre offsets (B, N, 3), in normalised units."""
         _, f4, f8 = self.backbone(rgb)
         f8u = F.interpolate(f8, size=f4.shape[2:], mode="bilinear", align_corners=False)

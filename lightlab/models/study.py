@@ -18,7 +18,7 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import yaml
@@ -32,6 +32,20 @@ DATASET_NAME = "lightlab"
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+PositiveSteps = Annotated[int, Field(ge=1)]
+
+
+def family_steps(training: "TrainingSpec", family: str) -> int:
+    """Training steps of a family's units (``training.steps`` as a number or per-family map)."""
+    if isinstance(training.steps, int):
+        return training.steps
+    if family not in training.steps:
+        raise LightlabError("no training steps for this model family", where="training.steps",
+                            expected=f"a '{family}' entry (or one number for every family)",
+                            found=", ".join(sorted(training.steps)) or "an empty map")
+    return training.steps[family]
 
 
 class DatasetSpec(_Strict):
@@ -53,7 +67,9 @@ class VariantSpec(_Strict):
 
 class TrainingSpec(_Strict):
     width: Literal["XS", "S", "M"] = "S"
-    steps: int = Field(200, ge=1)
+    steps: PositiveSteps | dict[Literal["rgb", "rgbd"], PositiveSteps] = Field(
+        200, description="training steps; one number for every unit, or one per family ({rgb: N, rgbd: M}): "
+                         "every attention variant of a family always gets the same steps")
     batch: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0)
     threads: int = Field(1, ge=1, description="torch threads; 1 is fastest on a shared 2-core machine (measured)")
@@ -64,6 +80,8 @@ class TrainingSpec(_Strict):
     n_points: int = Field(512, ge=16)
     n_sel_refs: int = Field(32, ge=2)
     n_det_refs: int = Field(16, ge=1)
+    det_refs_per_step: int = Field(8, ge=1, description="RGB: detector references encoded per training step")
+    sel_refs_per_step: int = Field(16, ge=2, description="RGB: selector references encoded per training step")
     workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
 
 
@@ -98,6 +116,11 @@ class StudySpec(_Strict):
                 raise ValueError(f"family {fam!r} needs its 'none' variant: it is the baseline")
         if len(set(self.seeds)) != len(self.seeds):
             raise ValueError("seeds must be unique")
+        steps = self.training.steps
+        per_family = steps if isinstance(steps, dict) else {v.family: steps for v in self.variants}
+        for fam in sorted({v.family for v in self.variants}):
+            if fam not in per_family:
+                raise ValueError(f"training.steps has no entry for family {fam!r} (give one number, or one per family)")
         return self
 
 
@@ -207,9 +230,12 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
             if (udir / "done.json").is_file() and (udir / "model.pt").is_file():
                 log(f"[{name}] trained (resumed)")
             else:
-                cfg = TrainConfig(str(ds_dir), v.family, v.attention, seed, tr.width, tr.steps, tr.batch, tr.lr,
-                                  tr.split, "cpu", tr.threads, tr.placement, tr.det_px, 64, 32, tr.n_sel_refs,
-                                  tr.n_det_refs, tr.img_px, tr.n_points)
+                cfg = TrainConfig(dataset=str(ds_dir), family=v.family, attention=v.attention, seed=seed,
+                                  width=tr.width, steps=family_steps(tr, v.family), batch=tr.batch, lr=tr.lr, split=tr.split,
+                                  device="cpu", threads=tr.threads, placement=tr.placement, det_px=tr.det_px,
+                                  n_sel_refs=tr.n_sel_refs, n_det_refs=tr.n_det_refs,
+                                  det_refs_per_step=tr.det_refs_per_step, sel_refs_per_step=tr.sel_refs_per_step,
+                                  img_px=tr.img_px, n_points=tr.n_points)
                 todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
     if todo:
         if tr.workers > 1 and len(todo) > 1:
@@ -338,11 +364,18 @@ def _train_unit(item, log=None) -> str:
 
     name, cfg, udir, res_dir, level_splits = item
     udir = Path(udir)
-    log = log or (lambda m: None)
+    # worker processes print (their stdout is the parent's), so a parallel study shows progress too
+    log = log or (lambda m: print(m, flush=True))
     log(f"[{name}] training {cfg.steps} steps x {cfg.batch}")
-    every = max(1, cfg.steps // 5)
-    ck = train(cfg, progress=lambda s, l: log(f"[{name}] step {s + 1}/{cfg.steps} loss {l:.4f}")
-               if (s + 1) % every == 0 else None)
+    every = max(1, cfg.steps // 10)
+    t0 = time.perf_counter()
+
+    def progress(step: int, loss: float) -> None:
+        if (step + 1) % every == 0:
+            el = time.perf_counter() - t0
+            log(f"[{name}] step {step + 1}/{cfg.steps} loss {loss:.4f}  {el:.0f} s "
+                f"(eta {el / (step + 1) * (cfg.steps - step - 1):.0f} s)")
+    ck = train(cfg, progress=progress)
     save_checkpoint(ck, udir / "model.pt")
     rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
            "loss_first10": float(np.mean(ck["losses"][:10])), "loss_last10": float(np.mean(ck["losses"][-10:])),
@@ -414,14 +447,18 @@ def _plot(res: dict, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _steps_text(steps) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted(steps.items())) if isinstance(steps, dict) else str(steps)
+
+
 def render_report(res: dict) -> str:
     pm = res["primary_metric"]
     lv = [r["level"] for r in res["levels"]]
     seeds = res["study"]["seeds"]
     L = [f"# Study {res['study']['name']}: attention vs light level", "",
-         f"Dataset: `{res['dataset']}`. Primary metric: **{pm}** (BOP diameter), in points (%). "
+         f"Dataset: `{res['dataset']}`. Primary metric: **{pm}**, in points (%). "
          f"Seeds: {seeds} ({len(seeds)} per variant, paired: identical data order, augmentation and shared "
-         f"initial weights). Training: {res['study']['training']['steps']} steps x batch "
+         f"initial weights). Training: {_steps_text(res['study']['training']['steps'])} steps x batch "
          f"{res['study']['training']['batch']}, width {res['study']['training']['width']}, nominal light only "
          f"({res['study']['training']['split']}). Reference level: {res['reference_level']}.", "",
          "CIs: mean over seeds with a 95% t-interval (n/a with one seed). Per-seed scene-bootstrap CIs and "

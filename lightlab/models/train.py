@@ -57,6 +57,10 @@ class TrainConfig:
     ref_det_px: int = 32
     n_sel_refs: int = 32
     n_det_refs: int = 16
+    # references encoded per training step (random subsets, like Gen6D's reference sampling):
+    # the reference branch was ~60 % of an RGB step's compute with all 16 + 32 (measured)
+    det_refs_per_step: int = 8
+    sel_refs_per_step: int = 16
     img_px: int = 128
     n_points: int = 512
 
@@ -108,12 +112,19 @@ def _centre_px(f: Frame, g: dict, obj: ObjectInfo) -> tuple[np.ndarray, np.ndarr
 
 
 def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, ObjectInfo],
-              items_by_obj: dict[int, list], rng: np.random.Generator, batch: int) -> dict:
-    """One training batch for a single object (drawn from ``rng``)."""
+              items_by_obj: dict[int, list], rng: np.random.Generator, batch: int,
+              det_refs: int = 8, sel_refs: int = 16) -> dict:
+    """One training batch for a single object (drawn from ``rng``), with the subsets of its
+    detector (``det_refs``) and selector (``sel_refs``) references that this step encodes;
+    the selector targets (nearest reference, in-plane angle) are taken within the subset."""
     oids = sorted(items_by_obj)
     oid = oids[int(rng.integers(len(oids)))]
     obj, refs = objects[oid], model.refs[oid]
     items = items_by_obj[oid]
+    n_sel_all = len(refs["dirs"])
+    det_idx = np.sort(rng.choice(refs["n_det"], min(det_refs, refs["n_det"]), replace=False))
+    sel_idx = np.sort(rng.choice(n_sel_all, min(sel_refs, n_sel_all), replace=False))
+    sel_dirs, sel_R_la = refs["dirs"][sel_idx], refs["R_la"][sel_idx]
     q_imgs, crops, centres, scales, vcos, nearest, angles = [], [], [], [], [], [], []
     for _ in range(batch):
         fi, g = items[int(rng.integers(len(items)))]
@@ -131,13 +142,13 @@ def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, Objec
                          size / OBJ_SPAN * 2.0 ** rng.uniform(-0.15, 0.15), (model.sel_px, model.sel_px), a)
         crops.append(sample_crop(img, cspec))
         qdir = -(g["R"].T @ g["t"]) / np.linalg.norm(g["t"])
-        cosv = refs["dirs"] @ qdir
+        cosv = sel_dirs @ qdir
         r = int(np.argmax(cosv))
         R_crop = rot_z(-a) @ look_at_rotation(c_cam) @ g["R"]
         vcos.append(cosv)
         nearest.append(r)
-        angles.append(inplane_angle(R_crop, refs["R_la"][r]))
-    return {"obj_id": oid, "q": torch.stack(q_imgs), "crops": torch.stack(crops),
+        angles.append(inplane_angle(R_crop, sel_R_la[r]))
+    return {"obj_id": oid, "det_idx": det_idx, "sel_idx": sel_idx, "q": torch.stack(q_imgs), "crops": torch.stack(crops),
             "centres": np.array(centres), "log2_scales": np.array(scales),
             "view_cos": torch.tensor(np.array(vcos), dtype=torch.float32),
             "nearest": torch.tensor(nearest), "angle": torch.tensor(angles, dtype=torch.float32)}
@@ -150,11 +161,11 @@ def _to(d: dict, dev) -> dict:
 def rgb_step_loss(model: RGBPoseModel, b: dict) -> torch.Tensor:
     rec = model.refs[b["obj_id"]]
     dev = model.device()
-    kernels, sel_maps = model.encode_refs(b["obj_id"])
+    kernels, sel_maps = model.encode_refs(b["obj_id"], b["det_idx"], b["sel_idx"])
     det = model.detect(b["q"], kernels)
     h, w = det["score"].shape[1:]
     l_det = detector_loss(det, _to(detector_targets(b["centres"], b["log2_scales"], h, w), dev))
-    sel = model.select(b["crops"], sel_maps, torch.from_numpy(rec["dirs"]).float().to(dev))
+    sel = model.select(b["crops"], sel_maps, torch.from_numpy(rec["dirs"][b["sel_idx"]]).float().to(dev))
     return l_det + selector_loss(sel, b["view_cos"], b["nearest"], b["angle"])
 
 
@@ -181,7 +192,8 @@ class InstanceMaps:
 
 def rgbd_inputs(model: PVNLite, f: Frame, spec: CropSpec, img: np.ndarray, rng: np.random.Generator,
                 norm_mm: float, inst: np.ndarray | None = None) -> dict:
-    """Resized RGB, N sampled valid-depth points (normalised xyz + rgb) and their pixels."""
+    """Resized RGB, N sampled valid-depth points (normalised xyz, rgb, depth normals: the 9
+    point features of PVN3D) and their pixels."""
     rgb = sample_crop(img, spec)
     h, w = spec.out_hw
     depth_full = f.depth_mm()
@@ -213,7 +225,8 @@ def rgbd_inputs(model: PVNLite, f: Frame, spec: CropSpec, img: np.ndarray, rng: 
     xyz = backproject(f.K, src_c[idx].astype(np.float64), dep[idx])
     med = np.median(xyz, 0)
     col = rgb.permute(1, 2, 0).numpy().reshape(-1, 3)[idx]
-    pts = np.concatenate([(xyz - med) / norm_mm, col], 1)
+    nrm = f.normals()[src_c[idx, 1], src_c[idx, 0]]
+    pts = np.concatenate([(xyz - med) / norm_mm, col, nrm], 1)
     uvn = (2 * uv + 1) / np.array([w, h]) - 1
     return {"rgb": rgb, "pts": torch.tensor(pts, dtype=torch.float32), "uvn": torch.tensor(uvn, dtype=torch.float32),
             "xyz": xyz, "med": med, "inst": lab}
@@ -290,7 +303,8 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     model.train()
     for step in range(cfg.steps):
         if cfg.family == "rgb":
-            b = _to(rgb_batch(model, frames, objects, items, rng, cfg.batch), cfg.device)
+            b = _to(rgb_batch(model, frames, objects, items, rng, cfg.batch, cfg.det_refs_per_step,
+                              cfg.sel_refs_per_step), cfg.device)
             loss = rgb_step_loss(model, b)
         else:
             b = _to(rgbd_batch(model, frames, objects, cls_of, maps, rng, cfg.batch, norm_mm, usable), cfg.device)
