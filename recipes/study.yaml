@@ -10,8 +10,10 @@
 #   training: 3 seeds x 3 variants x (400 x ~1.0 s + 600 x ~0.65 s) ~ 7 100 s of one core
 #   -> ~60 min on 2 workers; render ~2.5 min; prediction ~35 s per unit (inside the worker);
 #   evaluation + cost table ~5 min: ~70 min in all, under the 90 min limit.
+#   Measured run (2026-12-13, commit 4f576d1): 4 367 s = 73 min wall; mean train time per unit
+#   rgb 394-481 s, rgbd 376-441 s (SimAM units the slowest). Result: README and results/.
 # Metric choice (fixed before any attention variant was run): a baseline-only pilot at these
-# settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d = 0 at every level for both
+# settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d <= 0.4 % at every level for both
 # families (rotation is not learned at ~1 % of the papers' training), so a comparison on
 # ADD-0.1d could only ever read 0 vs 0. The primary metric is therefore the area under the
 # ADD accuracy curve up to 10 cm (the continuous form of ADD that PVN3D reports; pilot

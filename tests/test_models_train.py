@@ -208,3 +208,13 @@ def test_study_quick_recipe_renders_and_runs(tmp_path):
     res = run_study(recipe, tmp_path / "sq", log=lambda m: None)
     assert [r["level"] for r in res["levels"]] == ["L1", "L2", "L3", "L4", "L5"]
     assert len(res["units"]) == 12 and (tmp_path / "sq" / "study_report.md").is_file()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on machines without CUDA")
+def test_cuda_without_gpu_is_a_clear_error(toy, tmp_path, capsys):
+    from lightlab.cli import main
+
+    rc = main(["train", "--dataset", str(toy), "--model", "rgbd", "--device", "cuda", "--out", str(tmp_path / "m.pt")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--device" in err and "CUDA" in err
+    assert not (tmp_path / "m.pt").exists()

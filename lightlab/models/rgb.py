@@ -19,6 +19,9 @@ scratch on 2 CPU cores:
   viewpoint MLP (3 -> 64 -> 64; absolute object-frame view direction, no random azimuth
   origin: the objects are seen in training); one residual 4-head self-attention layer;
   per reference a logit and (cos, sin) of the in-plane angle (full +/-180 deg range).
+- Training encodes a random subset of the references each step (8 of the 16 detector and 16
+  of the 32 selector references by default; the selector's targets are taken inside the
+  subset), as Gen6D samples references while training; inference uses all of them.
 - **No refiner** (Refiner-Lite is not implemented): the output is the initial pose of
   models.md section 1's composition.
 """

@@ -71,9 +71,24 @@ class TrainConfig:
             raise LightlabError("unknown attention", where="--attention", expected=" | ".join(ATTENTION_KINDS), found=self.attention)
         if self.width not in ("XS", "S", "M"):
             raise LightlabError("unknown width", where="--width", expected="XS | S | M", found=self.width)
+        check_device(self.device)
         if self.steps < 1 or self.batch < 1:
             raise LightlabError("steps and batch must be >= 1", where="--steps/--batch", expected=">= 1",
                                 found=f"{self.steps}/{self.batch}")
+
+
+def check_device(device: str) -> None:
+    """Refuse a CUDA device this torch build or machine cannot use, with the reason (instead of
+    torch's assertion deep inside the first ``.to()``)."""
+    if device == "cpu":
+        return
+    if not device.startswith("cuda"):
+        raise LightlabError("unknown device", where="--device", expected="cpu | cuda", found=device)
+    if not torch.cuda.is_available():
+        why = ("this torch build has no CUDA (a CPU wheel: torch " + torch.__version__ + ")"
+               if torch.version.cuda is None else "no CUDA GPU is visible")
+        raise LightlabError("CUDA device not available", where="--device", expected="cpu, or a machine with a CUDA GPU",
+                            found=why)
 
 
 def setup_determinism(seed: int, threads: int) -> None:
@@ -367,6 +382,7 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
     images, or every GT object if the file is absent); write the CSV atomically. The time
     column is the wall time of all estimates of that image. Returns a summary with the mean
     attention-gate statistics."""
+    check_device(device)
     setup_determinism(0, threads)
     model, ckpt = load_checkpoint(checkpoint)
     model.to(device)
