@@ -218,3 +218,20 @@ def test_cuda_without_gpu_is_a_clear_error(toy, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "--device" in err and "CUDA" in err
     assert not (tmp_path / "m.pt").exists()
+
+
+def test_setup_determinism_cuda_settings(monkeypatch):
+    """CUDA runs get cuBLAS's deterministic workspace and warn-only determinism (grid_sample and
+    bilinear interpolate have no deterministic CUDA backward); CPU runs stay strict."""
+    from lightlab.models.train import setup_determinism
+
+    monkeypatch.delenv("CUBLAS_WORKSPACE_CONFIG", raising=False)
+    try:
+        setup_determinism(0, torch.get_num_threads(), "cuda")
+        import os
+        assert os.environ["CUBLAS_WORKSPACE_CONFIG"] == ":4096:8"
+        assert torch.are_deterministic_algorithms_enabled()
+        assert torch.is_deterministic_algorithms_warn_only_enabled()
+    finally:
+        setup_determinism(0, torch.get_num_threads(), "cpu")
+    assert torch.are_deterministic_algorithms_enabled() and not torch.is_deterministic_algorithms_warn_only_enabled()

@@ -21,6 +21,9 @@ def register(subparsers) -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--split", default="train_L3", help="training split (regime (i): nominal light only)")
+    p.add_argument("--refiner-steps", type=int, default=0,
+                   help="rgb: train Refiner-Lite for this many steps after the detector/selector (0: no refiner)")
+    p.add_argument("--refine-iters", type=int, default=3, help="rgb: refiner iterations at prediction time")
     p.set_defaults(func=cmd_train)
 
     p = subparsers.add_parser("predict", help="write a BOP19 results CSV for one split")
@@ -45,8 +48,10 @@ def _log(msg: str) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     from lightlab.models.train import TrainConfig, save_checkpoint, train
 
-    cfg = TrainConfig(args.dataset, args.model, args.attention, args.seed, args.width, args.steps, args.batch,
-                      args.lr, args.split, args.device, args.threads)
+    cfg = TrainConfig(dataset=args.dataset, family=args.model, attention=args.attention, seed=args.seed,
+                      width=args.width, steps=args.steps, batch=args.batch, lr=args.lr, split=args.split,
+                      device=args.device, threads=args.threads, refiner_steps=args.refiner_steps,
+                      refine_iters=args.refine_iters)
     t0 = time.perf_counter()
     every = max(1, args.steps // 20)
 

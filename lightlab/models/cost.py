@@ -78,9 +78,13 @@ def rgb_stages(model: RGBPoseModel, frame_hw: tuple[int, int], n_refs: int = 32,
     crop = torch.rand(1, 3, model.sel_px, model.sel_px, generator=g)
     dirs = torch.from_numpy(model.refs[1]["dirs"]).float()
     K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])
-    return {"detector": (lambda: model.detect(q, kernels), True),
-            "selector": (lambda: model.select(crop, sel_maps, dirs), True),
-            "composition": (lambda: compose_pose(K, np.array([300.0, 200.0]), 1.1, 0.3, np.eye(3), 400.0, 100.0), False)}
+    stages = {"detector": (lambda: model.detect(q, kernels), True),
+              "selector": (lambda: model.select(crop, sel_maps, dirs), True),
+              "composition": (lambda: compose_pose(K, np.array([300.0, 200.0]), 1.1, 0.3, np.eye(3), 400.0, 100.0), False)}
+    if model.refiner is not None:  # one iteration: query crop + K aligned references through backbone and head
+        refs = torch.rand(model.refiner_refs, 3, model.sel_px, model.sel_px, generator=g)
+        stages["refiner (1 iter)"] = (lambda: model.refiner(model.backbone(crop)[2], model.backbone(refs)[2][None]), True)
+    return stages
 
 
 def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dict:

@@ -22,7 +22,9 @@ scratch on 2 CPU cores:
 - Training encodes a random subset of the references each step (8 of the 16 detector and 16
   of the 32 selector references by default; the selector's targets are taken inside the
   subset), as Gen6D samples references while training; inference uses all of them.
-- **No refiner** (Refiner-Lite is not implemented): the output is the initial pose of
+- Refiner-Lite (``lightlab.models.refiner``) is optional (``refiner_steps`` > 0): trained after
+  the detector and selector on perturbed GT poses with the backbone frozen, applied
+  ``refine_iters`` times to the composed pose. Without it the output is the initial pose of
   models.md section 1's composition.
 """
 
@@ -39,6 +41,7 @@ from lightlab.models.backbone import VGGLite
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, effective_focal_px,
                                   sample_crop)
 from lightlab.models.geometry import compose_pose, decode_detection, farthest_point_sampling, reference_lookat
+from lightlab.models.refiner import RefinerHead, refine_pose
 
 REF_SCALES_LOG2 = (-0.5, 0.0, 0.5)
 
@@ -101,11 +104,15 @@ class RGBPoseModel(nn.Module):
     """Backbone + detector + selector; references are buffers set by :meth:`set_references`."""
 
     def __init__(self, width: str = "S", attention: str = "none", placement: str = "post",
-                 det_px: int = 128, ref_det_px: int = 32, sel_px: int = 64):
+                 det_px: int = 128, ref_det_px: int = 32, sel_px: int = 64, refiner: bool = False,
+                 refiner_refs: int = 4, refine_iters: int = 3):
         super().__init__()
         self.backbone = VGGLite(width, attention, placement)
         self.detector = DetectorHead(len(REF_SCALES_LOG2))
         self.selector = SelectorHead(self.backbone.channels[2])
+        # built last, so the shared layers above start identical with or without it
+        self.refiner = RefinerHead(self.backbone.channels[2], map_px=sel_px // 8) if refiner else None
+        self.refiner_refs, self.refine_iters = refiner_refs, refine_iters
         self.det_px, self.ref_det_px, self.sel_px = det_px, ref_det_px, sel_px
         self.refs: dict[int, dict] = {}  # obj_id -> reference record (numpy + tensors)
 
@@ -245,5 +252,7 @@ def estimate_rgb(model: RGBPoseModel, frame: Frame, obj: ObjectInfo, cache: dict
     scale_r2q = size_full / (OBJ_SPAN * model.sel_px)  # reference crops hold the object at 95 %
     R, t = compose_pose(frame.K, p_full, scale_r2q, angle, rec["R_la"][r], rec["d_mm"][r],
                         rec["f_px"][r], obj.centre_mm)
+    if model.refiner is not None and model.refine_iters > 0 and np.isfinite(t).all() and t[2] > 0:
+        R, t = refine_pose(model, img, frame.K, obj, R, t, model.refine_iters)
     score = float(peak * torch.sigmoid(sel["logit"][0, r]))
     return R, t, score

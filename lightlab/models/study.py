@@ -80,6 +80,8 @@ class TrainingSpec(_Strict):
     n_points: int = Field(512, ge=16)
     n_sel_refs: int = Field(32, ge=2)
     n_det_refs: int = Field(16, ge=1)
+    refiner_steps: int = Field(0, ge=0, description="RGB: Refiner-Lite steps after the detector/selector (0: no refiner)")
+    refine_iters: int = Field(3, ge=1, description="RGB: refiner iterations at test time")
     det_refs_per_step: int = Field(8, ge=1, description="RGB: detector references encoded per training step")
     sel_refs_per_step: int = Field(16, ge=2, description="RGB: selector references encoded per training step")
     workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
@@ -235,7 +237,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
                                   device="cpu", threads=tr.threads, placement=tr.placement, det_px=tr.det_px,
                                   n_sel_refs=tr.n_sel_refs, n_det_refs=tr.n_det_refs,
                                   det_refs_per_step=tr.det_refs_per_step, sel_refs_per_step=tr.sel_refs_per_step,
-                                  img_px=tr.img_px, n_points=tr.n_points)
+                                  img_px=tr.img_px, n_points=tr.n_points,
+                                  refiner_steps=tr.refiner_steps if v.family == "rgb" else 0,
+                                  refine_iters=tr.refine_iters)
                 todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
     if todo:
         if tr.workers > 1 and len(todo) > 1:
@@ -366,15 +370,17 @@ def _train_unit(item, log=None) -> str:
     udir = Path(udir)
     # worker processes print (their stdout is the parent's), so a parallel study shows progress too
     log = log or (lambda m: print(m, flush=True))
-    log(f"[{name}] training {cfg.steps} steps x {cfg.batch}")
-    every = max(1, cfg.steps // 10)
+    total = cfg.steps + (cfg.refiner_steps if cfg.family == "rgb" else 0)
+    log(f"[{name}] training {cfg.steps} steps x {cfg.batch}" +
+        (f" + {cfg.refiner_steps} refiner steps" if total > cfg.steps else ""))
+    every = max(1, total // 10)
     t0 = time.perf_counter()
 
     def progress(step: int, loss: float) -> None:
         if (step + 1) % every == 0:
             el = time.perf_counter() - t0
-            log(f"[{name}] step {step + 1}/{cfg.steps} loss {loss:.4f}  {el:.0f} s "
-                f"(eta {el / (step + 1) * (cfg.steps - step - 1):.0f} s)")
+            log(f"[{name}] step {step + 1}/{total} loss {loss:.4f}  {el:.0f} s "
+                f"(eta {el / (step + 1) * (total - step - 1):.0f} s)")
     ck = train(cfg, progress=progress)
     save_checkpoint(ck, udir / "model.pt")
     rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],

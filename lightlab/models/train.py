@@ -63,6 +63,10 @@ class TrainConfig:
     sel_refs_per_step: int = 16
     img_px: int = 128
     n_points: int = 512
+    # RGB Refiner-Lite: trained after the detector/selector for this many steps (0 = no refiner)
+    refiner_steps: int = 0
+    refiner_refs: int = 4
+    refine_iters: int = 3
 
     def validate(self) -> None:
         if self.family not in FAMILIES:
@@ -72,6 +76,10 @@ class TrainConfig:
         if self.width not in ("XS", "S", "M"):
             raise LightlabError("unknown width", where="--width", expected="XS | S | M", found=self.width)
         check_device(self.device)
+        if self.refiner_steps < 0 or self.refine_iters < 1 or self.refiner_refs < 1:
+            raise LightlabError("refiner settings out of range", where="--refiner-steps/--refine-iters",
+                                expected="refiner steps >= 0, iterations >= 1",
+                                found=f"{self.refiner_steps}/{self.refine_iters}")
         if self.steps < 1 or self.batch < 1:
             raise LightlabError("steps and batch must be >= 1", where="--steps/--batch", expected=">= 1",
                                 found=f"{self.steps}/{self.batch}")
@@ -91,9 +99,19 @@ def check_device(device: str) -> None:
                             found=why)
 
 
-def setup_determinism(seed: int, threads: int) -> None:
+def setup_determinism(seed: int, threads: int, device: str = "cpu") -> None:
+    """Seed torch and make CPU runs bit-reproducible. On CUDA, cuBLAS gets the workspace
+    setting determinism needs, but the backward passes of ``grid_sample`` and bilinear
+    ``interpolate`` (both models use them) have no deterministic CUDA kernel, so there torch
+    only warns: CUDA training is seeded, not bit-identical."""
+    import os
+
     torch.manual_seed(int(seed))
-    torch.use_deterministic_algorithms(True)
+    if device.startswith("cuda"):
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # must precede the first cuBLAS call
+        torch.use_deterministic_algorithms(True, warn_only=True)
+    else:
+        torch.use_deterministic_algorithms(True)
     # Deterministic mode by default NaN-fills every new tensor, which made BN/pooling 25-40x
     # slower on CPU (measured); the fill only debugs reads of uninitialised memory.
     torch.utils.deterministic.fill_uninitialized_memory = False
@@ -116,7 +134,9 @@ def resolve_train_split(ds: BopDataset, split: str) -> str:
 
 def build_model(cfg: TrainConfig, n_objects: int) -> torch.nn.Module:
     if cfg.family == "rgb":
-        return RGBPoseModel(cfg.width, cfg.attention, cfg.placement, cfg.det_px, cfg.ref_det_px, cfg.sel_px)
+        return RGBPoseModel(cfg.width, cfg.attention, cfg.placement, cfg.det_px, cfg.ref_det_px, cfg.sel_px,
+                            refiner=cfg.refiner_steps > 0, refiner_refs=cfg.refiner_refs,
+                            refine_iters=cfg.refine_iters)
     return PVNLite(n_objects, cfg.width, cfg.attention, cfg.placement, img_px=cfg.img_px, n_points=cfg.n_points)
 
 
@@ -282,10 +302,30 @@ def _obj_meta(objects: dict[int, ObjectInfo]) -> dict:
                      "keypoints_mm": o.keypoints_mm.tolist()} for k, o in objects.items()}
 
 
+def _optimiser_step(opt, sched, loss: torch.Tensor, losses: list[float], progress, step: int) -> None:
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    sched.step()
+    losses.append(loss.item())
+    if progress:
+        progress(step, losses[-1])
+
+
+def rgb_training_items(frames: list[Frame], refs: dict[int, dict], min_visib: float = 0.3) -> dict[int, list]:
+    """Per object with references: the (frame index, GT) pairs visible enough to train on."""
+    items: dict[int, list] = {}
+    for fi, f in enumerate(frames):
+        for g in f.gts:
+            if g["obj_id"] in refs and g["visib_fract"] >= min_visib:
+                items.setdefault(g["obj_id"], []).append((fi, g))
+    return items
+
+
 def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None) -> dict:
     """Train one (family, attention, seed) unit; returns the checkpoint dict (not saved)."""
     cfg.validate()
-    setup_determinism(cfg.seed, cfg.threads)
+    setup_determinism(cfg.seed, cfg.threads, cfg.device)
     ds = BopDataset(cfg.dataset)
     split = resolve_train_split(ds, cfg.split)
     frames = load_frames(ds, split)
@@ -296,11 +336,7 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     norm_mm = max(o.diameter_mm for o in objects.values())
     if cfg.family == "rgb":
         model.refs = build_references(frames, objects, cfg.n_sel_refs, cfg.n_det_refs, cfg.sel_px)
-        items = {}
-        for fi, f in enumerate(frames):
-            for g in f.gts:
-                if g["obj_id"] in model.refs and g["visib_fract"] >= 0.3:
-                    items.setdefault(g["obj_id"], []).append((fi, g))
+        items = rgb_training_items(frames, model.refs)
         if not items:
             raise DatasetError("no visible training objects", file=str(ds.root / split),
                                expected="GT instances with visib_fract >= 0.3", found="none")
@@ -325,13 +361,9 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
             b = _to(rgbd_batch(model, frames, objects, cls_of, maps, rng, cfg.batch, norm_mm, usable), cfg.device)
             out = model(b["rgb"], b["uvn"], b["pts"])
             loss = pvn_loss(out, b["labels"], b["kp"], b["ctr"])
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        losses.append(loss.item())
-        if progress:
-            progress(step, losses[-1])
+        _optimiser_step(opt, sched, loss, losses, progress, step)
+    if cfg.family == "rgb" and cfg.refiner_steps > 0:
+        losses += train_refiner(model, cfg, frames, objects, items, rng, progress, offset=cfg.steps)
     train_s = time.perf_counter() - t0
     ckpt = {"config": asdict(cfg), "state_dict": {k: v.cpu() for k, v in model.state_dict().items()}, "losses": losses,
             "train_time_s": train_s, "versions": versions(), "objects": _obj_meta(objects),
@@ -339,6 +371,57 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     if cfg.family == "rgb":
         ckpt["refs"] = model.refs
     return ckpt
+
+
+def refiner_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, ObjectInfo],
+                  items_by_obj: dict[int, list], rng: np.random.Generator, batch: int) -> dict:
+    """Perturbed GT poses of one object (drawn from ``rng``), their crops, aligned references
+    and the updates that undo the perturbation."""
+    from lightlab.models.refiner import CELL_PX, perturb_pose, refine_inputs, refine_targets
+
+    oids = sorted(items_by_obj)
+    oid = oids[int(rng.integers(len(oids)))]
+    obj, rec = objects[oid], model.refs[oid]
+    crops, refs, dRs, offs, scales = [], [], [], [], []
+    for _ in range(batch):
+        fi, g = items_by_obj[oid][int(rng.integers(len(items_by_obj[oid])))]
+        f = frames[fi]
+        img = f.rgb() * colour_gains(rng)[None, None, :]
+        R0, t0 = perturb_pose(g["R"], g["t"], obj.centre_mm, f.K, obj.diameter_mm, model.sel_px, rng)
+        spec, crop, ref = refine_inputs(model, img, f.K, rec, R0, t0, obj.centre_mm, obj.diameter_mm)
+        dR, delta, ls = refine_targets(f.K, R0, t0, g["R"], g["t"], obj.centre_mm, spec)
+        crops.append(crop); refs.append(ref); dRs.append(dR); offs.append(delta / CELL_PX); scales.append(ls)
+    return {"crops": torch.stack(crops), "refs": torch.stack(refs),
+            "dR": torch.tensor(np.array(dRs), dtype=torch.float32),
+            "offset": torch.tensor(np.array(offs), dtype=torch.float32),
+            "log2_scale": torch.tensor(scales, dtype=torch.float32)}
+
+
+def train_refiner(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], objects: dict[int, ObjectInfo],
+                  items_by_obj: dict[int, list], rng: np.random.Generator,
+                  progress: Callable[[int, float], None] | None = None, offset: int = 0) -> list[float]:
+    """Train Refiner-Lite for ``cfg.refiner_steps`` with the backbone frozen (eval-mode BN), so
+    the detector and selector are unchanged by it. Returns the losses."""
+    from lightlab.models.refiner import refiner_loss
+
+    for p in model.backbone.parameters():
+        p.requires_grad_(False)
+    model.backbone.eval()
+    opt = torch.optim.Adam(model.refiner.parameters(), lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=cfg.refiner_steps, eta_min=cfg.lr * 0.05)
+    losses = []
+    model.refiner.train()
+    for step in range(cfg.refiner_steps):
+        b = _to(refiner_batch(model, frames, objects, items_by_obj, rng, cfg.batch), cfg.device)
+        with torch.no_grad():
+            q8 = model.backbone(b["crops"])[2]
+            B, Kr = b["refs"].shape[:2]
+            r8 = model.backbone(b["refs"].flatten(0, 1))[2].unflatten(0, (B, Kr))
+        loss = refiner_loss(model.refiner(q8, r8), b["dR"], b["offset"], b["log2_scale"])
+        _optimiser_step(opt, sched, loss, losses, progress, offset + step)
+    for p in model.backbone.parameters():
+        p.requires_grad_(True)
+    return losses
 
 
 def save_checkpoint(ckpt: dict, path: str | Path) -> Path:
@@ -383,7 +466,7 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
     column is the wall time of all estimates of that image. Returns a summary with the mean
     attention-gate statistics."""
     check_device(device)
-    setup_determinism(0, threads)
+    setup_determinism(0, threads, device)
     model, ckpt = load_checkpoint(checkpoint)
     model.to(device)
     if device != "cpu" and cfg_family_rgb(ckpt):
