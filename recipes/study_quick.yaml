@@ -12,6 +12,7 @@ variants:
   - {family: rgbd, attention: eca}
   - {family: rgbd, attention: simam}
 seeds: [0, 1]
-training: {width: XS, steps: {rgb: 12, rgbd: 12}, batch: 4, lr: 0.001, threads: 1, workers: 2, n_points: 256}
+training: {width: XS, steps: {rgb: 12, rgbd: 12}, batch: 4, lr: 0.001, threads: 1, workers: 2, n_points: 256,
+           refiner_steps: 4}
 eval: {n_boot: 500, boot_seed: 0, primary_metric: add_0.1d}
 cost: {runs: 50}

@@ -208,6 +208,9 @@ def test_study_quick_recipe_renders_and_runs(tmp_path):
     res = run_study(recipe, tmp_path / "sq", log=lambda m: None)
     assert [r["level"] for r in res["levels"]] == ["L1", "L2", "L3", "L4", "L5"]
     assert len(res["units"]) == 12 and (tmp_path / "sq" / "study_report.md").is_file()
+    # the quick study refines its RGB poses: the refiner is trained, timed and stated in the report
+    assert "refiner" in res["costs"]["rgb-none"]["stages"]
+    assert "refined by Refiner-Lite (4 training steps)" in (tmp_path / "sq" / "study_report.md").read_text()
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on machines without CUDA")

@@ -24,6 +24,7 @@ def main(argv=None) -> int:
     ap.add_argument("--det-px", type=int, default=128)
     ap.add_argument("--img-px", type=int, default=128)
     ap.add_argument("--n-points", type=int, default=512)
+    ap.add_argument("--refiner", action="store_true", help="include Refiner-Lite (3 iterations) in the RGB model")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
     if a.runs < 50:
@@ -32,7 +33,7 @@ def main(argv=None) -> int:
 
     variants = [(f, m) for f in ("rgb", "rgbd") for m in ("none", "eca", "simam")]
     res = measure_variants(variants, a.width, tuple(a.hw), runs=a.runs, threads=a.threads, det_px=a.det_px,
-                           img_px=a.img_px, n_points=a.n_points)
+                           img_px=a.img_px, n_points=a.n_points, refiner=a.refiner)
     print(f"width {a.width}, frame {a.hw[1]}x{a.hw[0]}, batch 1, {a.threads} thread(s), median of {a.runs} warm runs")
     print(f"{'variant':<12} {'params':>9} {'MACs (M)':>9} {'attn FLOPs (M)':>14} {'latency (ms)':>13} "
           f"{'d params':>9} {'d MACs+FLOPs':>12} {'d latency':>10} {'d net lat.':>10}  stages (ms)")

@@ -7,8 +7,16 @@ cd "$(dirname "$0")/.."
 PY="${PY:-python3}"
 
 have_llvm16() {
-  ldconfig -p 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(1[6-9]|[2-9][0-9])' \
-    || [ -n "${DRJIT_LIBLLVM_PATH:-}" ]
+  [ -n "${DRJIT_LIBLLVM_PATH:-}" ] && return 0
+  # ldconfig lives in /sbin, which a non-login PATH may lack; the globs cover that case too.
+  # (no `grep -q`: under pipefail its early exit can SIGPIPE ldconfig and read as "not found")
+  local ldc
+  ldc="$(command -v ldconfig || echo /sbin/ldconfig)"
+  if [ -x "$ldc" ] && "$ldc" -p 2>/dev/null | grep -E 'libLLVM(-|\.so\.)(1[6-9]|[2-9][0-9])' >/dev/null; then
+    return 0
+  fi
+  compgen -G '/usr/lib/*/libLLVM*.so.[2-9][0-9]*' >/dev/null || compgen -G '/usr/lib/*/libLLVM-[2-9][0-9].so*' >/dev/null \
+    || compgen -G '/usr/lib/*/libLLVM*.so.1[6-9]*' >/dev/null || compgen -G '/usr/lib/*/libLLVM-1[6-9].so*' >/dev/null
 }
 
 if have_llvm16; then

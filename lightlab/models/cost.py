@@ -81,9 +81,13 @@ def rgb_stages(model: RGBPoseModel, frame_hw: tuple[int, int], n_refs: int = 32,
     stages = {"detector": (lambda: model.detect(q, kernels), True),
               "selector": (lambda: model.select(crop, sel_maps, dirs), True),
               "composition": (lambda: compose_pose(K, np.array([300.0, 200.0]), 1.1, 0.3, np.eye(3), 400.0, 100.0), False)}
-    if model.refiner is not None:  # one iteration: query crop + K aligned references through backbone and head
+    if model.refiner is not None:  # refine_iters x (query crop + K aligned references -> backbone -> head)
         refs = torch.rand(model.refiner_refs, 3, model.sel_px, model.sel_px, generator=g)
-        stages["refiner (1 iter)"] = (lambda: model.refiner(model.backbone(crop)[2], model.backbone(refs)[2][None]), True)
+
+        def refine():
+            for _ in range(model.refine_iters):
+                model.refiner(model.backbone(crop)[2], model.backbone(refs)[2][None])
+        stages["refiner"] = (refine, True)
     return stages
 
 
@@ -110,7 +114,8 @@ def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dic
 @torch.no_grad()
 def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw=(240, 320), runs: int = 50,
                      threads: int = 1, det_px: int = 128, img_px: int = 128, n_points: int = 512,
-                     n_objects: int = 1, seed: int = 0, warmup: int = 5) -> dict:
+                     n_objects: int = 1, seed: int = 0, warmup: int = 5, refiner: bool = False,
+                     refiner_refs: int = 4, refine_iters: int = 3) -> dict:
     """Parameters, MACs and per-stage median latency of every (family, attention) variant.
 
     Timing is interleaved (run i of every variant and stage before run i + 1), so that load
@@ -120,7 +125,8 @@ def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw
     for fam, att in variants:
         torch.manual_seed(seed)
         if fam == "rgb":
-            m = RGBPoseModel(width, att, det_px=det_px)
+            m = RGBPoseModel(width, att, det_px=det_px, refiner=refiner, refiner_refs=refiner_refs,
+                             refine_iters=refine_iters)
             st = rgb_stages(m, frame_hw, seed=seed)
         else:
             m = PVNLite(n_objects, width, att, img_px=img_px, n_points=n_points)

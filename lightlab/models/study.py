@@ -310,7 +310,8 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
 
     costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
                              threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
-                             n_objects=len(ds.models_info("eval")))
+                             n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
+                             refine_iters=tr.refine_iters)
     for v in spec.variants:
         tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] for s in spec.seeds]
         costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(tt))
@@ -568,7 +569,10 @@ def render_report(res: dict) -> str:
             g = [m["mean"] for u in units for m in u["gates"].get(l, [])]
             row.append(f"{l} {np.mean(g):.3f}" if g else f"{l} n/a")
         L.append(f"- {key}: " + ", ".join(row))
+    n_ref = res["study"]["training"].get("refiner_steps", 0)
+    refiner = (f"RGB poses refined by Refiner-Lite ({n_ref} training steps)" if n_ref else
+               "RGB poses not refined: Refiner-Lite was off (training.refiner_steps: 0)")
     L += ["", "## Scope", "",
           "These numbers are on lightlab renders with CPU-sized models trained from scratch "
-          "(no Gen6D refiner; see `lightlab/models/rgb.py`). They do not reproduce the papers' figures.", ""]
+          f"({refiner}; see `lightlab/models/rgb.py`). They do not reproduce the papers' figures.", ""]
     return "\n".join(L)
