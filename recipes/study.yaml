@@ -6,8 +6,8 @@
 # Budget (measured 2026-12-13 on the 2-core dev machine, two units training side by side,
 # 1 torch thread each, batch 8, 128x96 frames; step = fwd + bwd + Adam incl. data loading):
 #   rgb  S none: 0.99 s per step (8 of 16 detector and 16 of 32 selector references per step)
-#   rgbd S none: 0.65 s per step
-#   training: 3 seeds x 3 variants x (400 x ~1.0 s + 600 x ~0.65 s) ~ 7 100 s of one core
+#   rgbd S none: 0.63 s per step
+#   training: 3 seeds x 3 variants x (400 x ~1.0 s + 600 x ~0.63 s) ~ 7 000 s of one core
 #   -> ~60 min on 2 workers; render ~2.5 min; prediction ~35 s per unit (inside the worker);
 #   evaluation + cost table ~5 min: ~70 min in all, under the 90 min limit.
 #   Measured run (2026-12-13, commit 4f576d1): 4 367 s = 73 min wall; mean train time per unit

@@ -238,3 +238,17 @@ def test_setup_determinism_cuda_settings(monkeypatch):
     finally:
         setup_determinism(0, torch.get_num_threads(), "cpu")
     assert torch.are_deterministic_algorithms_enabled() and not torch.is_deterministic_algorithms_warn_only_enabled()
+
+
+def test_study_typo_gets_line_and_suggestion(tmp_path):
+    """A misspelt study key is reported like a misspelt recipe key: YAML path, line, the nearest
+    valid key and the list of valid keys."""
+    from lightlab.models.study import load_study
+
+    p = tmp_path / "s.yaml"
+    p.write_text("name: a\ndataset: {dir: .}\nvariants:\n  - {family: rgb, attention: none}\nseeds: [0]\n"
+                 "eval:\n  primary_metirc: add_0.1d\n")
+    with pytest.raises(RecipeError) as ei:
+        load_study(p)
+    msg = str(ei.value)
+    assert "eval.primary_metirc (line 7)" in msg and "did you mean `primary_metric`" in msg and str(p) in msg

@@ -29,11 +29,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     import numpy as np
-    import torch
 
     from lightlab.bop.reader import BopDataset
     from lightlab.models.data import load_frames, load_objects
-    from lightlab.models.refiner import RefinerHead, perturb_pose, refine_pose
+    from lightlab.models.refiner import perturb_pose, refine_pose
     from lightlab.models.train import (TrainConfig, load_checkpoint, rgb_training_items, setup_determinism,
                                        train_refiner)
 
@@ -45,7 +44,7 @@ def main(argv=None) -> int:
     objects = load_objects(ds)
     if model.refiner is None:
         cfg = TrainConfig(**{**ck["config"], "refiner_steps": a.steps, "threads": a.threads})
-        model.refiner = RefinerHead(model.backbone.channels[2], map_px=model.sel_px // 8)
+        model.attach_refiner()
         frames = load_frames(ds, ck["train_split"])
         items = rgb_training_items(frames, model.refs)
         t0 = time.perf_counter()

@@ -164,6 +164,15 @@ def apparent_size_px(K: np.ndarray, c_cam_mm: np.ndarray, diameter_mm: float) ->
     return float(effective_focal_px(K, c_cam_mm) * diameter_mm / np.linalg.norm(c_cam_mm))
 
 
+def object_crop(K: np.ndarray, R: np.ndarray, t_mm: np.ndarray, centre_mm: np.ndarray, diameter_mm: float,
+                crop_px: int) -> CropSpec:
+    """Unrotated square ``crop_px`` crop at the projected object centre of the pose (R, t mm),
+    the diameter spanning ``OBJ_SPAN`` of it (Gen6D's look-at crops, axis-aligned here)."""
+    c_cam = R @ centre_mm + t_mm
+    p = (K @ c_cam)[:2] / c_cam[2]
+    return CropSpec((float(p[0]), float(p[1])), apparent_size_px(K, c_cam, diameter_mm) / OBJ_SPAN, (crop_px, crop_px))
+
+
 def colour_gains(rng: np.random.Generator, sigma: float = 0.05) -> np.ndarray:
     """Per-channel gains with luminance-weighted mean 1: colour jitter that leaves the light
     level (luminance) unchanged, as training regime (i) requires."""

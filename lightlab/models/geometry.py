@@ -30,6 +30,12 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     return r, cb - r @ ca
 
 
+def view_direction(R: np.ndarray, t_mm: np.ndarray) -> np.ndarray:
+    """Unit direction from the object origin to the camera, in the object frame: -R^T t / |t|
+    (how references are chosen and matched)."""
+    return -(R.T @ t_mm) / np.linalg.norm(t_mm)
+
+
 def rot_z(angle_rad: float) -> np.ndarray:
     """Rotation about the camera's optical axis (in-plane rotation)."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)

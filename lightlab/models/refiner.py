@@ -25,8 +25,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lightlab.models.data import OBJ_SPAN, CropSpec, apparent_size_px, sample_crop
-from lightlab.models.geometry import inplane_angle, look_at_rotation, pixel_ray
+from lightlab.models.data import CropSpec, object_crop as estimate_crop, sample_crop
+from lightlab.models.geometry import inplane_angle, look_at_rotation, pixel_ray, view_direction
 
 CELL_PX = 8.0  # offsets are regressed in 1/8-map cells of the crop
 
@@ -38,16 +38,6 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     return torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
                         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
                         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1).reshape(q.shape[:-1] + (3, 3))
-
-
-def estimate_crop(K: np.ndarray, R: np.ndarray, t_mm: np.ndarray, centre_mm: np.ndarray, diameter_mm: float,
-                  crop_px: int) -> CropSpec:
-    """Unrotated square crop at the projected centre of the estimate, the diameter spanning
-    ``OBJ_SPAN`` of it."""
-    X = R @ centre_mm + t_mm
-    p = (K @ X)[:2] / X[2]
-    size = apparent_size_px(K, X, diameter_mm)
-    return CropSpec((float(p[0]), float(p[1])), size / OBJ_SPAN, (crop_px, crop_px))
 
 
 def refine_targets(K: np.ndarray, R: np.ndarray, t_mm: np.ndarray, R_gt: np.ndarray, t_gt_mm: np.ndarray,
@@ -75,8 +65,7 @@ def apply_update(K: np.ndarray, R: np.ndarray, t_mm: np.ndarray, centre_mm: np.n
 
 def nearest_references(rec: dict, R: np.ndarray, t_mm: np.ndarray, k: int) -> np.ndarray:
     """Indices of the ``k`` references whose object-frame view direction is nearest."""
-    d = -(R.T @ t_mm) / np.linalg.norm(t_mm)
-    return np.argsort(-(rec["dirs"] @ d), kind="stable")[:k]
+    return np.argsort(-(rec["dirs"] @ view_direction(R, t_mm)), kind="stable")[:k]
 
 
 def aligned_references(rec: dict, idx: np.ndarray, R: np.ndarray, t_mm: np.ndarray,

@@ -38,9 +38,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from lightlab.models.backbone import VGGLite
-from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, effective_focal_px,
+from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, effective_focal_px, object_crop,
                                   sample_crop)
-from lightlab.models.geometry import compose_pose, decode_detection, farthest_point_sampling, reference_lookat
+from lightlab.models.geometry import (compose_pose, decode_detection, farthest_point_sampling, reference_lookat,
+                                      view_direction)
 from lightlab.models.refiner import RefinerHead, refine_pose
 
 REF_SCALES_LOG2 = (-0.5, 0.0, 0.5)
@@ -111,10 +112,17 @@ class RGBPoseModel(nn.Module):
         self.detector = DetectorHead(len(REF_SCALES_LOG2))
         self.selector = SelectorHead(self.backbone.channels[2])
         # built last, so the shared layers above start identical with or without it
-        self.refiner = RefinerHead(self.backbone.channels[2], map_px=sel_px // 8) if refiner else None
-        self.refiner_refs, self.refine_iters = refiner_refs, refine_iters
         self.det_px, self.ref_det_px, self.sel_px = det_px, ref_det_px, sel_px
+        self.refiner: RefinerHead | None = None
+        self.refiner_refs, self.refine_iters = refiner_refs, refine_iters
+        if refiner:
+            self.attach_refiner()
         self.refs: dict[int, dict] = {}  # obj_id -> reference record (numpy + tensors)
+
+    def attach_refiner(self) -> RefinerHead:
+        """Add a freshly initialised Refiner-Lite head (from the global torch RNG)."""
+        self.refiner = RefinerHead(self.backbone.channels[2], map_px=self.sel_px // 8)
+        return self.refiner
 
     # -- references -------------------------------------------------------------
     def ref_sizes(self) -> list[int]:
@@ -162,16 +170,14 @@ def build_references(frames: list[Frame], objects: dict[int, ObjectInfo], n_sel:
             cands = [(fi, g) for fi, f in enumerate(frames) for g in f.gts if g["obj_id"] == oid]
         if not cands:
             continue
-        dirs = np.array([-(g["R"].T @ g["t"]) / np.linalg.norm(g["t"]) for _, g in cands])
+        dirs = np.array([view_direction(g["R"], g["t"]) for _, g in cands])
         idx = farthest_point_sampling(dirs, n_sel, 0)
         imgs, R_la, d_r, f_r, vdirs = [], [], [], [], []
         for i in idx:
             fi, g = cands[i]
             f = frames[fi]
             c_cam = g["R"] @ obj.centre_mm + g["t"]
-            p = (f.K @ c_cam)[:2] / c_cam[2]
-            size = apparent_size_px(f.K, c_cam, obj.diameter_mm)
-            spec = CropSpec((float(p[0]), float(p[1])), size / OBJ_SPAN, (sel_px, sel_px))
+            spec = object_crop(f.K, g["R"], g["t"], obj.centre_mm, obj.diameter_mm, sel_px)
             imgs.append(sample_crop(f.rgb(), spec))
             Rl, d = reference_lookat(f.K, g["R"], c_cam)
             R_la.append(Rl)

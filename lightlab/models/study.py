@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from lightlab.errors import LightlabError, Problem, RecipeError
+from lightlab.errors import LightlabError, RecipeError
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
 
 DATASET_NAME = "lightlab"
@@ -126,13 +126,6 @@ class StudySpec(_Strict):
         return self
 
 
-def _loc(loc) -> str:
-    out = ""
-    for p in loc:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
-    return out or "(top level)"
-
-
 def load_study(path: str | Path) -> StudySpec:
     """Parse and validate a study YAML; every problem names the file and its YAML path."""
     path = Path(path)
@@ -148,10 +141,9 @@ def load_study(path: str | Path) -> StudySpec:
     try:
         spec = StudySpec.model_validate(raw)
     except ValidationError as exc:
-        probs = [Problem(e["msg"], file=str(path), where=_loc(e["loc"]),
-                         found=repr(e.get("input"))[:120] if e["type"] != "missing" else "nothing")
-                 for e in exc.errors()]
-        raise RecipeError(probs) from None
+        from lightlab.recipe.load import problems_from_validation, recipe_line_index
+
+        raise RecipeError(problems_from_validation(exc, str(path), recipe_line_index(path), root=StudySpec)) from None
     base = path.parent
     ref = spec.dataset.recipe or spec.dataset.dir
     target = (base / ref)
@@ -365,7 +357,7 @@ def _agg_metric(evals: dict, v, seeds: list[int], metric: str, level_ids: list[s
 def _train_unit(item, log=None) -> str:
     """Train one unit, leave ``model.pt`` + ``done.json`` (written last: the done marker), then
     predict every test level (each CSV is atomic, so a killed run redoes only missing ones)."""
-    from lightlab.models.train import predict, save_checkpoint, train
+    from lightlab.models.train import save_checkpoint, train
 
     name, cfg, udir, res_dir, level_splits = item
     udir = Path(udir)

@@ -30,7 +30,7 @@ from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_wri
 from lightlab.models.attention import ATTENTION_KINDS, gate_stats, recording_gates
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
                                   frame_spec, load_frames, load_objects, sample_crop, visib_mask)
-from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z
+from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z, view_direction
 from lightlab.models.rgb import (RGBPoseModel, build_references, detector_loss, detector_targets,
                                  estimate_rgb, selector_loss)
 from lightlab.models.rgbd import PVNLite, backproject, pvn_loss, vote_pose
@@ -176,7 +176,7 @@ def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, Objec
         cspec = CropSpec((float(p[0] + jit[0]), float(p[1] + jit[1])),
                          size / OBJ_SPAN * 2.0 ** rng.uniform(-0.15, 0.15), (model.sel_px, model.sel_px), a)
         crops.append(sample_crop(img, cspec))
-        qdir = -(g["R"].T @ g["t"]) / np.linalg.norm(g["t"])
+        qdir = view_direction(g["R"], g["t"])
         cosv = sel_dirs @ qdir
         r = int(np.argmax(cosv))
         R_crop = rot_z(-a) @ look_at_rotation(c_cam) @ g["R"]

@@ -68,9 +68,9 @@ def _unwrap(tp):
         return
 
 
-def _models_at(loc: tuple) -> list[type[BaseModel]]:
-    """The model classes that could describe the object at ``loc``."""
-    current: list[type[BaseModel]] = [Recipe]
+def _models_at(loc: tuple, root: type[BaseModel] = Recipe) -> list[type[BaseModel]]:
+    """The model classes that could describe the object at ``loc`` under ``root``."""
+    current: list[type[BaseModel]] = [root]
     for part in loc:
         nxt: list[type[BaseModel]] = []
         for cls in current:
@@ -85,9 +85,9 @@ def _models_at(loc: tuple) -> list[type[BaseModel]]:
     return current
 
 
-def _valid_keys(loc: tuple) -> list[str]:
+def _valid_keys(loc: tuple, root: type[BaseModel] = Recipe) -> list[str]:
     keys: list[str] = []
-    for cls in _models_at(loc):
+    for cls in _models_at(loc, root):
         keys.extend(k for k in cls.model_fields if k not in keys)
     return keys
 
@@ -125,8 +125,9 @@ def _user_loc(loc: tuple, shorthand: set[str]) -> tuple:
 
 
 def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple, int],
-                             raw: dict | None = None) -> list[Problem]:
-    """Turn pydantic errors into located :class:`Problem` s (deduplicated)."""
+                             raw: dict | None = None, root: type[BaseModel] = Recipe) -> list[Problem]:
+    """Turn pydantic errors of ``root`` (the recipe schema, or another YAML schema such as a
+    study's) into located :class:`Problem` s (deduplicated), with "did you mean" for keys."""
     problems: list[Problem] = []
     seen = set()
     shorthand = _shorthand_groups(raw or {})
@@ -136,7 +137,7 @@ def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple,
         etype = e["type"]
         if etype == "extra_forbidden":
             key = loc[-1] if loc else "?"
-            valid = _valid_keys(model_loc[:-1])
+            valid = _valid_keys(model_loc[:-1], root)
             guess = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.5)
             hint = f"; did you mean `{guess[0]}`?" if guess else ""
             message = f"unknown key `{key}`{hint}"
