@@ -29,7 +29,7 @@ variants:
   - {family: rgbd, attention: simam}
 seeds: [0, 1, 2]
 training: {width: S, steps: {rgb: 400, rgbd: 600}, batch: 8, lr: 0.001, threads: 1, workers: 2,
-           placement: post, det_px: 128, img_px: 128, n_points: 512}
+           placement: post, det_px: 128, img_px: 128, n_points: 512, refiner_steps: 200, refine_iters: 2}
 eval:
   n_boot: 2000
   boot_seed: 0

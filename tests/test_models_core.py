@@ -278,3 +278,66 @@ def test_depth_normals_tilted_plane_and_edges():
     assert np.abs(n2[13:, :38] - expected).max() < 1e-3
     assert np.allclose(np.linalg.norm(n2[:, 42:], axis=-1), 1, atol=1e-5)
     assert np.all(n2[:, 42:, 2] < 0)  # still facing the camera
+
+
+# --------------------------------------------------------------- fused SimAM kernel (inference)
+def _fused_or_skip():
+    from lightlab.models import kernels
+
+    if kernels._library() is None:
+        pytest.skip(f"no fused SimAM kernel here: {kernels._state['reason']}")
+    return kernels
+
+
+@pytest.mark.parametrize("shape", [(1, 32, 128, 128), (2, 5, 6, 7), (1, 3, 1, 1), (1, 2, 1, 33), (3, 4, 31, 17)])
+def test_fused_simam_matches_eager_formula(shape):
+    """The C kernel (polynomial exp, blocked sums) agrees with the eager definition in float64
+    to 2e-6 relative, on sizes that are and are not multiples of its 32-wide blocks, on
+    HW = 1 (n clamps to 1), and on activations with an offset and a large range."""
+    kernels = _fused_or_skip()
+    g = torch.Generator().manual_seed(3)
+    x = torch.relu(torch.randn(shape, generator=g) * 4 + 0.5) + torch.randn(shape, generator=g) * 1e-3
+    x[0, 0] = 7.25  # a constant plane: v = 0, so lambda alone bounds the gate
+    ref = (x.double() * SimAM().gate(x.double())).float()
+    y = kernels.simam_forward(x, 1e-4)
+    assert y is not None and y.shape == x.shape and y.data_ptr() != x.data_ptr()
+    err = (y - ref).abs() / ref.abs().clamp_min(1e-30)
+    assert float(err[ref != 0].max()) < 2e-6
+    assert torch.equal(y[ref == 0], ref[ref == 0])
+
+
+def test_fused_simam_used_only_for_inference_and_switchable(monkeypatch):
+    kernels = _fused_or_skip()
+    m = SimAM()
+    x = torch.rand(1, 4, 9, 9)
+    with torch.no_grad():
+        fused = m(x)
+        assert torch.equal(fused, kernels.simam_forward(x, m.lam))
+        monkeypatch.setenv("LIGHTLAB_FUSED_SIMAM", "0")
+        assert kernels.simam_forward(x, m.lam) is None
+        eager = m(x)
+        assert "LIGHTLAB_FUSED_SIMAM=0" in kernels.kernel_status()
+    assert torch.allclose(fused, eager, rtol=2e-6, atol=0)
+    monkeypatch.delenv("LIGHTLAB_FUSED_SIMAM")
+    # autograd, float64 and non-contiguous inputs take the eager path
+    assert kernels.simam_forward(x.double(), m.lam) is None
+    assert kernels.simam_forward(x.transpose(2, 3), m.lam) is None
+    xg = x.clone().requires_grad_(True)
+    m(xg).sum().backward()
+    assert xg.grad is not None
+
+
+def test_fused_simam_missing_compiler_falls_back_with_one_warning(monkeypatch, tmp_path):
+    from lightlab.models import kernels
+
+    monkeypatch.setattr(kernels, "_state", {"lib": None, "tried": False, "reason": None})
+    monkeypatch.setenv("LIGHTLAB_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", "no-such-compiler")
+    monkeypatch.setattr(kernels, "_compiler", lambda: None)
+    x = torch.rand(1, 2, 5, 5)
+    with pytest.warns(RuntimeWarning, match="fused CPU kernel is unavailable"):
+        assert kernels.simam_forward(x, 1e-4) is None
+    with torch.no_grad():
+        y = SimAM()(x)  # no second warning, eager result
+    assert torch.allclose(y, x * SimAM().gate(x), rtol=1e-6)
+    assert "unavailable" in kernels.kernel_status()

@@ -103,6 +103,22 @@ def test_refiner_training_deterministic_and_leaves_detector_alone(toy):
         assert torch.equal(v, a["state_dict"][k]), k
 
 
+def test_refiner_added_later_gives_the_same_bytes(toy):
+    """A study resumes by refining finished units: that must equal training in one go."""
+    from lightlab.errors import LightlabError
+    from lightlab.models.train import refine_checkpoint
+
+    one_go = train(_cfg(toy, seed=4))
+    plain = train(_cfg(toy, seed=4, refiner_steps=0))
+    later = refine_checkpoint(plain, refiner_steps=3)
+    assert later["losses"] == one_go["losses"] and later["config"] == one_go["config"]
+    assert later["state_dict"].keys() == one_go["state_dict"].keys()
+    assert all(torch.equal(later["state_dict"][k], one_go["state_dict"][k]) for k in one_go["state_dict"])
+    assert later["refiner_train_time_s"] > 0 and later["train_time_s"] > plain["train_time_s"]
+    with pytest.raises(LightlabError, match="already has a refiner"):
+        refine_checkpoint(one_go, refiner_steps=3)
+
+
 def test_predict_with_refiner_writes_finite_poses(toy, tmp_path):
     ck = train(_cfg(toy, seed=0, refine_iters=2))
     path = tmp_path / "r.pt"

@@ -178,6 +178,51 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
     assert json.loads((out / "study.json").read_text())["primary_metric"] == "add_0.1d"
 
 
+@pytest.mark.slow
+def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
+    """Turning on training.refiner_steps resumes: RGB units keep their detector/selector
+    (base.pt), get a refiner, and only their predictions are redone."""
+    import json
+
+    from lightlab.errors import LightlabError
+    from lightlab.models.study import run_study
+    from lightlab.models.train import file_sha256
+
+    def recipe(extra):
+        p = tmp_path / "study.yaml"
+        p.write_text(f"name: t\ndataset: {{dir: {toy}}}\nvariants:\n  - {{family: rgb, attention: none}}\n"
+                     "  - {family: rgbd, attention: none}\nseeds: [0]\n"
+                     "training: {width: XS, steps: 2, batch: 2, det_px: 64, n_sel_refs: 6, n_det_refs: 3, "
+                     f"img_px: 64, n_points: 64, workers: 1{extra}}}\neval: {{n_boot: 100}}\ncost: {{runs: 50}}\n")
+        return p
+
+    out = tmp_path / "out"
+    run_study(recipe(""), out, log=lambda m: None)
+    rgb, rgbd = out / "units" / "rgbnones0", out / "units" / "rgbdnones0"
+    before = file_sha256(rgb / "model.pt")
+    rgbd_csv = next((out / "results").glob("rgbdnones0_*L1.csv"))
+    rgbd_mtime = rgbd_csv.stat().st_mtime_ns
+    logs = []
+    res = run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append)
+    assert any("refiner" in m and "rgbnones0" in m for m in logs)
+    assert file_sha256(rgb / "base.pt") == before != file_sha256(rgb / "model.pt")
+    done = json.loads((rgb / "done.json").read_text())
+    assert done["refiner_steps"] == 2 and done["refine_iters"] == 1 and done["refiner_train_time_s"] > 0
+    side = json.loads(next((out / "results").glob("rgbnones0_*L1.csv.gates.json")).read_text())
+    assert side["checkpoint_sha256"] == file_sha256(rgb / "model.pt")
+    assert rgbd_csv.stat().st_mtime_ns == rgbd_mtime  # the RGB-D unit was not touched
+    assert "refiner" in res["costs"]["rgb-none"]["stages"]
+    logs = []
+    run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append)
+    assert sum("resumed" in m for m in logs) == 2
+    run_study(recipe(""), out, log=lambda m: None)  # and back: the unrefined checkpoint returns
+    assert file_sha256(rgb / "model.pt") == before
+    bad = recipe("")
+    bad.write_text(bad.read_text().replace("steps: 2,", "steps: 3,"))
+    with pytest.raises(LightlabError, match="other settings"):
+        run_study(bad, out, log=lambda m: None)
+
+
 def test_cli_train_and_predict(toy, tmp_path, capsys):
     from lightlab.cli import main
 

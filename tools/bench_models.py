@@ -34,7 +34,10 @@ def main(argv=None) -> int:
     variants = [(f, m) for f in ("rgb", "rgbd") for m in ("none", "eca", "simam")]
     res = measure_variants(variants, a.width, tuple(a.hw), runs=a.runs, threads=a.threads, det_px=a.det_px,
                            img_px=a.img_px, n_points=a.n_points, refiner=a.refiner)
+    from lightlab.models.kernels import kernel_status
+
     print(f"width {a.width}, frame {a.hw[1]}x{a.hw[0]}, batch 1, {a.threads} thread(s), median of {a.runs} warm runs")
+    print(kernel_status() + "  (LIGHTLAB_FUSED_SIMAM=0 measures the eager formula)")
     print(f"{'variant':<12} {'params':>9} {'MACs (M)':>9} {'attn FLOPs (M)':>14} {'latency (ms)':>13} "
           f"{'d params':>9} {'d MACs+FLOPs':>12} {'d latency':>10} {'d net lat.':>10}  stages (ms)")
     for key, r in res.items():

@@ -7,8 +7,6 @@ deterministically and written once to a cache folder.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,9 +34,9 @@ def pattern_image(name: str, size_px: int = 256) -> np.ndarray:
 def builtin_pattern_path(name: str) -> Path:
     """Path of the cached PNG for a builtin pattern (created on first use)."""
     from lightlab.io.atomic import atomic_write_png
+    from lightlab.io.cache import cache_dir
 
-    folder = Path(os.environ.get("LIGHTLAB_CACHE", Path(tempfile.gettempdir()) / "lightlab-cache")) / "patterns"
-    path = folder / f"{name}.png"
+    path = cache_dir("patterns") / f"{name}.png"
     if not path.exists():
         rgb = np.repeat(pattern_image(name)[..., None], 3, axis=2)
         atomic_write_png(path, rgb)

@@ -118,7 +118,10 @@ class SimAM(nn.Module, _GateStats):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not torch.is_grad_enabled() and not _RECORDING["on"]:
-            return self._forward_inplace(x)
+            from lightlab.models.kernels import simam_forward
+
+            y = simam_forward(x, self.lam)
+            return y if y is not None else self._forward_inplace(x)
         g = self.gate(x)
         self._record(g)
         return x * g

@@ -221,18 +221,28 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
             udir = out / "units" / name
+            want_refiner = tr.refiner_steps if v.family == "rgb" else 0
             if (udir / "done.json").is_file() and (udir / "model.pt").is_file():
-                log(f"[{name}] trained (resumed)")
-            else:
-                cfg = TrainConfig(dataset=str(ds_dir), family=v.family, attention=v.attention, seed=seed,
-                                  width=tr.width, steps=family_steps(tr, v.family), batch=tr.batch, lr=tr.lr, split=tr.split,
-                                  device="cpu", threads=tr.threads, placement=tr.placement, det_px=tr.det_px,
-                                  n_sel_refs=tr.n_sel_refs, n_det_refs=tr.n_det_refs,
-                                  det_refs_per_step=tr.det_refs_per_step, sel_refs_per_step=tr.sel_refs_per_step,
-                                  img_px=tr.img_px, n_points=tr.n_points,
-                                  refiner_steps=tr.refiner_steps if v.family == "rgb" else 0,
-                                  refine_iters=tr.refine_iters)
-                todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
+                done = read_json(udir / "done.json")
+                if done.get("steps") != family_steps(tr, v.family):
+                    raise LightlabError("study unit was trained with other settings", file=str(udir / "done.json"),
+                                        where="training.steps", expected=f"{family_steps(tr, v.family)} steps",
+                                        found=f"{done.get('steps')} steps; use a new --out, or delete {udir}")
+                have, want = _refiner_state(done), _refiner_state({"refiner_steps": want_refiner,
+                                                                   "refine_iters": tr.refine_iters})
+                if have == want:
+                    log(f"[{name}] trained (resumed)")
+                    continue
+                log(f"[{name}] trained; its refiner (steps, iterations) changes from {have} to {want}")
+            cfg = TrainConfig(dataset=str(ds_dir), family=v.family, attention=v.attention, seed=seed,
+                              width=tr.width, steps=family_steps(tr, v.family), batch=tr.batch, lr=tr.lr, split=tr.split,
+                              device="cpu", threads=tr.threads, placement=tr.placement, det_px=tr.det_px,
+                              n_sel_refs=tr.n_sel_refs, n_det_refs=tr.n_det_refs,
+                              det_refs_per_step=tr.det_refs_per_step, sel_refs_per_step=tr.sel_refs_per_step,
+                              img_px=tr.img_px, n_points=tr.n_points,
+                              refiner_steps=want_refiner,
+                              refine_iters=tr.refine_iters)
+            todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
     if todo:
         if tr.workers > 1 and len(todo) > 1:
             import multiprocessing as mp
@@ -299,19 +309,21 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
     # 5. cost table, measured here with one counter and one timer
     H, W = _frame_hw(ds, test_splits[0])
     from lightlab.models.cost import measure_variants
+    from lightlab.models.kernels import kernel_status
 
     costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
                              threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
                              n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
                              refine_iters=tr.refine_iters)
     for v in spec.variants:
-        tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] for s in spec.seeds]
+        tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] +
+              (units[method_name(v.family, v.attention, s)].get("refiner_train_time_s") or 0.0) for s in spec.seeds]
         costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(tt))
 
     result = {"study": spec.model_dump(), "dataset": str(ds_dir), "levels": some["levels"], "reference_level": ref_level,
               "primary_metric": pm, "aggregate": agg, "secondary": secondary,
               "metric_units": {m: some["metrics"][m]["unit"] for m in [pm] + spec.eval.secondary_metrics},
-              "costs": costs,
+              "costs": costs, "simam_inference": kernel_status(),
               "units": {k: {kk: vv for kk, vv in u.items() if kk != "files"} for k, u in units.items()},
               "eval_dirs": {f"{f}-s{s}": str(out / "eval" / f"{f}-s{s}") for f, s in evals},
               "seed_aggregation": "mean over seeds with t-interval; paired per-seed differences vs the family's "
@@ -354,32 +366,67 @@ def _agg_metric(evals: dict, v, seeds: list[int], metric: str, level_ids: list[s
     return per_level
 
 
+def _refiner_state(rec: dict) -> tuple:
+    """(refiner steps, test iterations) of a unit record; (0, None) without a refiner."""
+    steps = int(rec.get("refiner_steps") or 0)
+    return (steps, int(rec.get("refine_iters", 3)) if steps else None)
+
+
 def _train_unit(item, log=None) -> str:
-    """Train one unit, leave ``model.pt`` + ``done.json`` (written last: the done marker), then
-    predict every test level (each CSV is atomic, so a killed run redoes only missing ones)."""
-    from lightlab.models.train import save_checkpoint, train
+    """Bring one unit to its recipe state, then predict every test level.
+
+    Stages, each resumable: (1) the detector/selector (or PVN-Lite) -> ``model.pt`` +
+    ``done.json`` (the done marker, written last); (2) RGB only, when the recipe's
+    ``refiner_steps`` differs from the unit's: Refiner-Lite trained on the frozen model
+    (``base.pt`` keeps the unrefined checkpoint, so the refiner can be retrained or removed);
+    (3) predictions, redone when their checkpoint hash is not ``model.pt``'s."""
+    from dataclasses import replace
+
+    from lightlab.models.train import read_checkpoint, refine_checkpoint, save_checkpoint, train
 
     name, cfg, udir, res_dir, level_splits = item
     udir = Path(udir)
     # worker processes print (their stdout is the parent's), so a parallel study shows progress too
     log = log or (lambda m: print(m, flush=True))
-    total = cfg.steps + (cfg.refiner_steps if cfg.family == "rgb" else 0)
-    log(f"[{name}] training {cfg.steps} steps x {cfg.batch}" +
-        (f" + {cfg.refiner_steps} refiner steps" if total > cfg.steps else ""))
-    every = max(1, total // 10)
-    t0 = time.perf_counter()
 
-    def progress(step: int, loss: float) -> None:
-        if (step + 1) % every == 0:
-            el = time.perf_counter() - t0
-            log(f"[{name}] step {step + 1}/{total} loss {loss:.4f}  {el:.0f} s "
-                f"(eta {el / (step + 1) * (total - step - 1):.0f} s)")
-    ck = train(cfg, progress=progress)
-    save_checkpoint(ck, udir / "model.pt")
-    rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
-           "loss_first10": float(np.mean(ck["losses"][:10])), "loss_last10": float(np.mean(ck["losses"][-10:])),
-           "versions": ck["versions"], "steps": cfg.steps}
-    atomic_write_json(udir / "done.json", rec, pretty=True)
+    def progress_for(what: str, total: int, offset: int = 0):
+        every, t0 = max(1, total // 10), time.perf_counter()
+
+        def progress(step: int, loss: float) -> None:
+            k = step - offset + 1
+            if k % every == 0:
+                el = time.perf_counter() - t0
+                log(f"[{name}] {what} step {k}/{total} loss {loss:.4f}  {el:.0f} s (eta {el / k * (total - k):.0f} s)")
+        return progress
+
+    if not ((udir / "done.json").is_file() and (udir / "model.pt").is_file()):
+        log(f"[{name}] training {cfg.steps} steps x {cfg.batch}")
+        ck = train(replace(cfg, refiner_steps=0), progress=progress_for("training", cfg.steps))
+        save_checkpoint(ck, udir / "model.pt")
+        rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
+               "loss_first10": float(np.mean(ck["losses"][:10])), "loss_last10": float(np.mean(ck["losses"][-10:])),
+               "versions": ck["versions"], "steps": cfg.steps, "refiner_steps": 0}
+        atomic_write_json(udir / "done.json", rec, pretty=True)
+    rec = read_json(udir / "done.json")
+    if _refiner_state(rec) != _refiner_state({"refiner_steps": cfg.refiner_steps, "refine_iters": cfg.refine_iters}):
+        base = udir / "base.pt"
+        if not base.is_file():  # model.pt is still the unrefined checkpoint
+            atomic_write_bytes(base, (udir / "model.pt").read_bytes())
+        base_ck = read_checkpoint(base)
+        if cfg.refiner_steps > 0:
+            log(f"[{name}] refiner {cfg.refiner_steps} steps x {cfg.batch} on the frozen model")
+            ck = refine_checkpoint(base_ck, cfg.refiner_steps, cfg.refine_iters, cfg.threads,
+                                   progress=progress_for("refiner", cfg.refiner_steps, len(base_ck["losses"])))
+            save_checkpoint(ck, udir / "model.pt")
+        else:  # the unrefined checkpoint, byte for byte
+            ck = base_ck
+            atomic_write_bytes(udir / "model.pt", base.read_bytes())
+        n0 = len(base_ck["losses"])
+        rec.update({"refiner_steps": cfg.refiner_steps, "refine_iters": cfg.refine_iters,
+                    "refiner_train_time_s": ck.get("refiner_train_time_s", 0.0) if cfg.refiner_steps else 0.0,
+                    "refiner_loss_first10": float(np.mean(ck["losses"][n0:n0 + 10])) if cfg.refiner_steps else None,
+                    "refiner_loss_last10": float(np.mean(ck["losses"][-10:])) if cfg.refiner_steps else None})
+        atomic_write_json(udir / "done.json", rec, pretty=True)
     _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads)
     return name
 
@@ -387,11 +434,20 @@ def _train_unit(item, log=None) -> str:
 def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads) -> list[str]:
     from lightlab.models.train import predict
 
+    from lightlab.models.train import file_sha256
+
+    model = Path(udir) / "model.pt"
+    sha = file_sha256(model)
     files = []
     for sp, lv in level_splits:
         csv = Path(res_dir) / f"{name}_{DATASET_NAME}-test-{lv}.csv"
-        if not (csv.is_file() and Path(str(csv) + ".gates.json").is_file()):
-            predict(Path(udir) / "model.pt", ds_dir, sp, csv, threads=threads)
+        side = Path(str(csv) + ".gates.json")
+        current = csv.is_file() and side.is_file()
+        if current:  # a prediction from another checkpoint (e.g. before the refiner) is redone
+            made_by = read_json(side).get("checkpoint_sha256")
+            current = made_by == sha if made_by else csv.stat().st_mtime >= model.stat().st_mtime
+        if not current:
+            predict(model, ds_dir, sp, csv, threads=threads)
         files.append(str(csv))
     return files
 
@@ -544,7 +600,8 @@ def render_report(res: dict) -> str:
     L += ["", "## Cost (measured in this run)", "",
           f"Batch 1, {res['costs'][next(iter(res['costs']))]['threads']} threads, median of "
           f"{res['costs'][next(iter(res['costs']))]['runs']} warm runs per stage; MACs count conv/linear "
-          "(+ attention elementwise FLOPs separately).", "",
+          "(+ attention elementwise FLOPs separately)." +
+          (f" {res['simam_inference']}." if res.get("simam_inference") else ""), "",
           "| variant | params | MACs (M) | attn FLOPs (M) | latency per stage (ms) | total (ms) | train time (s, mean) |",
           "|---|---|---|---|---|---|---|"]
     for key, c in res["costs"].items():

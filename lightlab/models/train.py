@@ -16,7 +16,7 @@ import io
 import math
 import platform
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -331,7 +331,9 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     frames = load_frames(ds, split)
     objects = load_objects(ds)
     rng = np.random.default_rng(cfg.seed)
-    model = build_model(cfg, len(objects))
+    # the refiner is attached after the main phase (refine_model), so the main phase is
+    # identical with or without it and a refiner can be added to a finished checkpoint later
+    model = build_model(replace(cfg, refiner_steps=0), len(objects))
     cls_of = {oid: i + 1 for i, oid in enumerate(sorted(objects))}
     norm_mm = max(o.diameter_mm for o in objects.values())
     if cfg.family == "rgb":
@@ -362,15 +364,70 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
             out = model(b["rgb"], b["uvn"], b["pts"])
             loss = pvn_loss(out, b["labels"], b["kp"], b["ctr"])
         _optimiser_step(opt, sched, loss, losses, progress, step)
-    if cfg.family == "rgb" and cfg.refiner_steps > 0:
-        losses += train_refiner(model, cfg, frames, objects, items, rng, progress, offset=cfg.steps)
     train_s = time.perf_counter() - t0
+    refiner_s = 0.0
+    if cfg.family == "rgb" and cfg.refiner_steps > 0:
+        t1 = time.perf_counter()
+        losses += refine_model(model, cfg, frames, objects, items, progress, offset=cfg.steps)
+        refiner_s = time.perf_counter() - t1
+    return _checkpoint(model, cfg, objects, losses, train_s, refiner_s, split, norm_mm, cls_of)
+
+
+def _checkpoint(model, cfg: TrainConfig, objects, losses, train_s, refiner_s, split, norm_mm, cls_of) -> dict:
     ckpt = {"config": asdict(cfg), "state_dict": {k: v.cpu() for k, v in model.state_dict().items()}, "losses": losses,
-            "train_time_s": train_s, "versions": versions(), "objects": _obj_meta(objects),
-            "train_split": split, "norm_mm": norm_mm, "cls_of": cls_of}
+            "train_time_s": train_s + refiner_s, "refiner_train_time_s": refiner_s, "versions": versions(),
+            "objects": _obj_meta(objects), "train_split": split, "norm_mm": norm_mm, "cls_of": cls_of}
     if cfg.family == "rgb":
         ckpt["refs"] = model.refs
     return ckpt
+
+
+REFINER_STREAM = 0x5EF  # numpy/torch sub-stream of a unit's seed for the refiner phase
+
+
+def refine_model(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], objects: dict[int, ObjectInfo],
+                 items_by_obj: dict[int, list], progress: Callable[[int, float], None] | None = None,
+                 offset: int = 0) -> list[float]:
+    """Attach a fresh Refiner-Lite to a trained RGB model and train it for ``cfg.refiner_steps``.
+
+    Its weights and batches come from their own streams of ``cfg.seed`` (not from the state
+    the main phase left), so refining a finished checkpoint later gives the same bytes as
+    training with ``refiner_steps`` in one go. Returns the refiner losses."""
+    seq = np.random.SeedSequence([cfg.seed, REFINER_STREAM])
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seq.generate_state(1)[0]))
+        model.attach_refiner()
+    model.refiner.to(next(model.backbone.parameters()).device)
+    return train_refiner(model, cfg, frames, objects, items_by_obj, np.random.default_rng(seq), progress, offset)
+
+
+def refine_checkpoint(ckpt: dict, refiner_steps: int, refine_iters: int | None = None, threads: int | None = None,
+                      progress: Callable[[int, float], None] | None = None) -> dict:
+    """A trained RGB checkpoint (without a refiner) plus a Refiner-Lite trained for
+    ``refiner_steps`` on the checkpoint's own training split; returns the new checkpoint."""
+    cfg = TrainConfig(**ckpt["config"])
+    if cfg.family != "rgb":
+        raise LightlabError("only RGB checkpoints have a refiner", expected="family rgb", found=cfg.family)
+    if cfg.refiner_steps > 0:
+        raise LightlabError("checkpoint already has a refiner", expected="a checkpoint trained with refiner_steps 0",
+                            found=f"refiner_steps {cfg.refiner_steps}")
+    cfg = replace(cfg, refiner_steps=int(refiner_steps), refine_iters=refine_iters or cfg.refine_iters,
+                  threads=threads or cfg.threads)
+    cfg.validate()
+    setup_determinism(cfg.seed, cfg.threads, cfg.device)
+    model, _ = _model_from_checkpoint(ckpt)
+    model.refine_iters = cfg.refine_iters
+    ds = BopDataset(cfg.dataset)
+    frames = load_frames(ds, ckpt["train_split"])
+    objects = load_objects(ds)
+    model.to(cfg.device)
+    t0 = time.perf_counter()
+    losses = refine_model(model, cfg, frames, objects, rgb_training_items(frames, model.refs), progress,
+                          offset=len(ckpt["losses"]))
+    refiner_s = time.perf_counter() - t0
+    model.cpu()
+    return _checkpoint(model, cfg, objects, list(ckpt["losses"]) + losses, ckpt["train_time_s"], refiner_s,
+                       ckpt["train_split"], ckpt["norm_mm"], ckpt["cls_of"])
 
 
 def refiner_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, ObjectInfo],
@@ -434,7 +491,22 @@ def load_checkpoint(path: str | Path) -> tuple[torch.nn.Module, dict]:
     p = Path(path)
     if not p.is_file():
         raise LightlabError("checkpoint not found", file=str(p), expected="a file written by 'lightlab train'", found="no such file")
-    ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    return _model_from_checkpoint(torch.load(p, map_location="cpu", weights_only=False))
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """The checkpoint dict as saved (no model built)."""
+    return torch.load(Path(path), map_location="cpu", weights_only=False)
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (identifies the checkpoint a prediction came from)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _model_from_checkpoint(ckpt: dict) -> tuple[torch.nn.Module, dict]:
     cfg = TrainConfig(**ckpt["config"])
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, len(ckpt["objects"]))
@@ -508,7 +580,8 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
         for oid, R, t, s in ests:
             rows.append({"scene_id": key[0], "im_id": key[1], "obj_id": oid, "score": s, "R": R, "t": t, "time": dt})
     atomic_write_text(out_csv, format_results_csv(rows))
-    summary = {"split": split, "n_targets": len(targets), "n_estimates": len(rows), "gates": _mean_gates(gates)}
+    summary = {"split": split, "n_targets": len(targets), "n_estimates": len(rows), "gates": _mean_gates(gates),
+               "checkpoint_sha256": file_sha256(checkpoint)}
     atomic_write_json(str(out_csv) + ".gates.json", summary, pretty=True)
     return summary
 

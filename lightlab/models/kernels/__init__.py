@@ -1,0 +1,113 @@
+"""Optional compiled CPU kernels for inference, built on first use with the system C compiler.
+
+Only SimAM has one (``simam.c``; why: see its header). The shared library is compiled once per
+source/compiler/CPU into ``$LIGHTLAB_CACHE/kernels`` (written under a temporary name, then
+renamed, so concurrent workers never load a half-written file) and loaded with ctypes. Where
+no compiler works, or ``LIGHTLAB_FUSED_SIMAM=0``, callers get ``None`` and use the eager
+PyTorch formula, which gives the same result to float rounding; one warning says so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import threading
+import warnings
+from pathlib import Path
+
+import torch
+
+SOURCE = Path(__file__).with_name("simam.c")
+CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-fopenmp-simd", "-shared", "-fPIC")
+_lock = threading.Lock()
+_state: dict = {"lib": None, "tried": False, "reason": None}
+
+
+def fused_simam_enabled() -> bool:
+    """False when ``LIGHTLAB_FUSED_SIMAM`` is set to 0/false/no/off."""
+    return os.environ.get("LIGHTLAB_FUSED_SIMAM", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _compiler() -> str | None:
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def _cpu_signature() -> str:
+    # -march=native code must not be loaded on another CPU sharing the same cache folder
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _build() -> ctypes.CDLL:
+    from lightlab.io.cache import cache_dir
+
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (tried $CC, cc, gcc, clang)")
+    src = SOURCE.read_bytes()
+    key = hashlib.sha256(b"\0".join([src, cc.encode(), " ".join(CFLAGS).encode(), _cpu_signature().encode()]))
+    out = cache_dir("kernels") / f"simam-{key.hexdigest()[:16]}.so"
+    if not out.is_file():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        try:
+            r = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(tmp)], capture_output=True, text=True, timeout=120)
+            if r.returncode != 0:
+                raise RuntimeError(f"{Path(cc).name} failed: {(r.stderr or r.stdout).strip()[-300:]}")
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
+    lib = ctypes.CDLL(str(out))
+    fn = lib.lightlab_simam_forward
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_float]
+    fn.restype = None
+    return lib
+
+
+def _library() -> ctypes.CDLL | None:
+    if not _state["tried"]:
+        with _lock:
+            if not _state["tried"]:
+                try:
+                    _state["lib"] = _build()
+                except (OSError, RuntimeError, subprocess.SubprocessError) as e:
+                    _state["reason"] = str(e)
+                    warnings.warn(f"SimAM: the fused CPU kernel is unavailable ({e}); using the eager PyTorch "
+                                  "formula (same result, slower inference)", RuntimeWarning, stacklevel=3)
+                _state["tried"] = True
+    return _state["lib"]
+
+
+def simam_forward(x: torch.Tensor, lam: float) -> torch.Tensor | None:
+    """SimAM of an NCHW float32 CPU tensor with the fused kernel (no autograd), or ``None``
+    where the kernel does not apply (other dtype/device/layout, disabled, or unavailable)."""
+    if (x.device.type != "cpu" or x.dtype != torch.float32 or x.dim() != 4 or not x.is_contiguous()
+            or x.numel() == 0 or not fused_simam_enabled()):
+        return None
+    lib = _library()
+    if lib is None:
+        return None
+    out = torch.empty_like(x)
+    lib.lightlab_simam_forward(x.data_ptr(), out.data_ptr(), x.shape[0] * x.shape[1], x.shape[2] * x.shape[3], lam)
+    return out
+
+
+def kernel_status() -> str:
+    """One line for reports and benchmarks: whether SimAM inference runs fused or eager."""
+    if not fused_simam_enabled():
+        return "SimAM inference: eager PyTorch (LIGHTLAB_FUSED_SIMAM=0)"
+    lib = _library()
+    return ("SimAM inference: fused C kernel (lightlab/models/kernels/simam.c)" if lib is not None else
+            f"SimAM inference: eager PyTorch (fused kernel unavailable: {_state['reason']})")
