@@ -117,6 +117,11 @@ def test_refiner_added_later_gives_the_same_bytes(toy):
     assert later["refiner_train_time_s"] > 0 and later["train_time_s"] > plain["train_time_s"]
     with pytest.raises(LightlabError, match="already has a refiner"):
         refine_checkpoint(one_go, refiner_steps=3)
+    # a checkpoint trained from another working directory (relative dataset path) is refined
+    # on the dataset folder given, as the study does
+    moved = {**plain, "config": {**plain["config"], "dataset": "elsewhere/relative/ds"}}
+    again = refine_checkpoint(moved, refiner_steps=3, dataset=toy)
+    assert all(torch.equal(again["state_dict"][k], one_go["state_dict"][k]) for k in one_go["state_dict"])
 
 
 def test_predict_with_refiner_writes_finite_poses(toy, tmp_path):

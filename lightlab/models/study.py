@@ -416,7 +416,8 @@ def _train_unit(item, log=None) -> str:
         if cfg.refiner_steps > 0:
             log(f"[{name}] refiner {cfg.refiner_steps} steps x {cfg.batch} on the frozen model")
             ck = refine_checkpoint(base_ck, cfg.refiner_steps, cfg.refine_iters, cfg.threads,
-                                   progress=progress_for("refiner", cfg.refiner_steps, len(base_ck["losses"])))
+                                   progress=progress_for("refiner", cfg.refiner_steps, len(base_ck["losses"])),
+                                   dataset=cfg.dataset)
             save_checkpoint(ck, udir / "model.pt")
         else:  # the unrefined checkpoint, byte for byte
             ck = base_ck

@@ -402,9 +402,11 @@ def refine_model(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], obj
 
 
 def refine_checkpoint(ckpt: dict, refiner_steps: int, refine_iters: int | None = None, threads: int | None = None,
-                      progress: Callable[[int, float], None] | None = None) -> dict:
+                      progress: Callable[[int, float], None] | None = None, dataset: str | Path | None = None) -> dict:
     """A trained RGB checkpoint (without a refiner) plus a Refiner-Lite trained for
-    ``refiner_steps`` on the checkpoint's own training split; returns the new checkpoint."""
+    ``refiner_steps`` on the checkpoint's own training split (of ``dataset``, default the
+    folder the checkpoint was trained on, which may be relative to another working
+    directory); returns the new checkpoint."""
     cfg = TrainConfig(**ckpt["config"])
     if cfg.family != "rgb":
         raise LightlabError("only RGB checkpoints have a refiner", expected="family rgb", found=cfg.family)
@@ -412,7 +414,7 @@ def refine_checkpoint(ckpt: dict, refiner_steps: int, refine_iters: int | None =
         raise LightlabError("checkpoint already has a refiner", expected="a checkpoint trained with refiner_steps 0",
                             found=f"refiner_steps {cfg.refiner_steps}")
     cfg = replace(cfg, refiner_steps=int(refiner_steps), refine_iters=refine_iters or cfg.refine_iters,
-                  threads=threads or cfg.threads)
+                  threads=threads or cfg.threads, dataset=str(dataset or cfg.dataset))
     cfg.validate()
     setup_determinism(cfg.seed, cfg.threads, cfg.device)
     model, _ = _model_from_checkpoint(ckpt)
