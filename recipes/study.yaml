@@ -6,12 +6,14 @@
 # Budget (measured 2026-12-13 on the 2-core dev machine, two units training side by side,
 # 1 torch thread each, batch 8, 128x96 frames; step = fwd + bwd + Adam incl. data loading):
 #   rgb  S none: 0.99 s per step (8 of 16 detector and 16 of 32 selector references per step)
-#   rgbd S none: 0.63 s per step
-#   training: 3 seeds x 3 variants x (400 x ~1.0 s + 600 x ~0.63 s) ~ 7 000 s of one core
-#   -> ~60 min on 2 workers; render ~2.5 min; prediction ~35 s per unit (inside the worker);
-#   evaluation + cost table ~5 min: ~70 min in all, under the 90 min limit.
-#   Measured run (2026-12-13, commit 4f576d1): 4 367 s = 73 min wall; mean train time per unit
-#   rgb 394-481 s, rgbd 376-441 s (SimAM units the slowest). Result: README and results/.
+#   rgbd S none: 0.63 s per step;  Refiner-Lite: 0.35 s per step on the frozen backbone
+#   prediction per unit (5 levels x 232 targets): rgbd ~35 s, rgb with 3 refiner iterations ~165 s
+#   (ECA/SimAM units train 6 %/22 % slower: means over variants 1.08 and 0.67 s per step)
+#   work: 9 x (300 x 1.08 + 200 x 0.35 + 165) + 9 x (600 x 0.67 + 35) s ~ 9 000 s of one core
+#   -> ~75 min on 2 workers, + render ~2.5 min, evaluation + cost table ~2 min: ~80 min.
+#   History: the first run (commit 4f576d1, rgb 400 steps, no refiner) took 4 367 s = 73 min; turning
+#   the refiner on over those units (200 steps, 2 iterations) took 1 148 s more, so rgb steps went
+#   400 -> 300 to keep a from-scratch run with the refiner (3 iterations) under 90 min.
 # Metric choice (fixed before any attention variant was run): a baseline-only pilot at these
 # settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d <= 0.4 % at every level for both
 # families (rotation is not learned at ~1 % of the papers' training), so a comparison on
@@ -28,8 +30,8 @@ variants:
   - {family: rgbd, attention: eca}
   - {family: rgbd, attention: simam}
 seeds: [0, 1, 2]
-training: {width: S, steps: {rgb: 400, rgbd: 600}, batch: 8, lr: 0.001, threads: 1, workers: 2,
-           placement: post, det_px: 128, img_px: 128, n_points: 512, refiner_steps: 200, refine_iters: 2}
+training: {width: S, steps: {rgb: 300, rgbd: 600}, batch: 8, lr: 0.001, threads: 1, workers: 2,
+           placement: post, det_px: 128, img_px: 128, n_points: 512, refiner_steps: 200, refine_iters: 3}
 eval:
   n_boot: 2000
   boot_seed: 0

@@ -33,8 +33,8 @@ def main(argv=None) -> int:
     from lightlab.bop.reader import BopDataset
     from lightlab.models.data import load_frames, load_objects
     from lightlab.models.refiner import perturb_pose, refine_pose
-    from lightlab.models.train import (TrainConfig, load_checkpoint, rgb_training_items, setup_determinism,
-                                       train_refiner)
+    from lightlab.models.train import (TrainConfig, load_checkpoint, refine_model, rgb_training_items,
+                                       setup_determinism)
 
     setup_determinism(a.seed, a.threads)
     model, ck = load_checkpoint(a.checkpoint)
@@ -44,11 +44,10 @@ def main(argv=None) -> int:
     objects = load_objects(ds)
     if model.refiner is None:
         cfg = TrainConfig(**{**ck["config"], "refiner_steps": a.steps, "threads": a.threads})
-        model.attach_refiner()
         frames = load_frames(ds, ck["train_split"])
         items = rgb_training_items(frames, model.refs)
         t0 = time.perf_counter()
-        losses = train_refiner(model, cfg, frames, objects, items, np.random.default_rng(a.seed))
+        losses = refine_model(model, cfg, frames, objects, items)  # as a study unit's refiner stage
         k = max(1, len(losses) // 20)
         print(f"refiner trained: {a.steps} steps in {time.perf_counter() - t0:.0f} s, loss "
               f"{np.mean(losses[:k]):.3f} -> {np.mean(losses[-k:]):.3f}")

@@ -261,7 +261,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
             name = method_name(v.family, v.attention, seed)
             udir = out / "units" / name
             rec = read_json(udir / "done.json")
-            files = _predict_unit(name, udir, ds_dir, out / "results", list(zip(test_splits, levels)), tr.threads)
+            files = _predict_unit(name, udir, ds_dir, out / "results", list(zip(test_splits, levels)), tr.threads, log)
             gates = {lv: read_json(str(f) + ".gates.json")["gates"] for f, lv in zip(files, levels)}
             units[name] = {"family": v.family, "attention": v.attention, "seed": seed, "files": files,
                            "gates": gates, **rec}
@@ -428,11 +428,11 @@ def _train_unit(item, log=None) -> str:
                     "refiner_loss_first10": float(np.mean(ck["losses"][n0:n0 + 10])) if cfg.refiner_steps else None,
                     "refiner_loss_last10": float(np.mean(ck["losses"][-10:])) if cfg.refiner_steps else None})
         atomic_write_json(udir / "done.json", rec, pretty=True)
-    _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads)
+    _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads, log)
     return name
 
 
-def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads) -> list[str]:
+def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads, log=None) -> list[str]:
     from lightlab.models.train import predict
 
     from lightlab.models.train import file_sha256
@@ -448,7 +448,10 @@ def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads) -> list[st
             made_by = read_json(side).get("checkpoint_sha256")
             current = made_by == sha if made_by else csv.stat().st_mtime >= model.stat().st_mtime
         if not current:
-            predict(model, ds_dir, sp, csv, threads=threads)
+            t0 = time.perf_counter()
+            summ = predict(model, ds_dir, sp, csv, threads=threads)
+            if log:
+                log(f"[{name}] predicted {sp}: {summ['n_estimates']} estimates in {time.perf_counter() - t0:.0f} s")
         files.append(str(csv))
     return files
 
