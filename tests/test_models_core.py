@@ -327,6 +327,23 @@ def test_fused_simam_used_only_for_inference_and_switchable(monkeypatch):
     assert xg.grad is not None
 
 
+def test_fused_simam_records_the_same_gate_statistics(monkeypatch):
+    """predict records gate statistics; with the kernel that costs no eager pass, and the
+    statistics match the eager gate's mean and population std."""
+    _fused_or_skip()
+    m = SimAM()
+    x = torch.relu(torch.randn(2, 8, 33, 20, generator=torch.Generator().manual_seed(5)))
+    with torch.no_grad(), recording_gates():
+        fused = m(x)
+        fused_stats = dict(m.last_gate_stats)
+        monkeypatch.setenv("LIGHTLAB_FUSED_SIMAM", "0")
+        eager = m(x)
+        eager_stats = dict(m.last_gate_stats)
+    assert torch.allclose(fused, eager, rtol=2e-6, atol=0)
+    assert abs(fused_stats["mean"] - eager_stats["mean"]) < 1e-6
+    assert abs(fused_stats["std"] - eager_stats["std"]) < 1e-5
+
+
 def test_fused_simam_missing_compiler_falls_back_with_one_warning(monkeypatch, tmp_path):
     from lightlab.models import kernels
 

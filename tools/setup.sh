@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install everything lightlab needs on a fresh Debian machine.
-# As root: libLLVM 19 (Mitsuba's llvm_* variants need libLLVM >= 16; Debian 12 ships 15).
-# Without root: the apt step is skipped and lightlab falls back to scalar_rgb with one warning.
+# As root, only what is missing: libLLVM 19 (Mitsuba's llvm_* variants need libLLVM >= 16; Debian 12
+# ships 15) and a C compiler (SimAM's inference kernel). Without root the apt step is skipped and
+# lightlab falls back to scalar_rgb / eager SimAM, with one warning each.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${PY:-python3}"
@@ -19,14 +20,18 @@ have_llvm16() {
     || compgen -G '/usr/lib/*/libLLVM*.so.1[6-9]*' >/dev/null || compgen -G '/usr/lib/*/libLLVM-1[6-9].so*' >/dev/null
 }
 
-if have_llvm16; then
+pkgs=()
+have_llvm16 || pkgs+=(libllvm19)
+# a C compiler builds SimAM's inference kernel on first use (without one: eager PyTorch, slower)
+command -v "${CC:-cc}" >/dev/null || command -v gcc >/dev/null || pkgs+=(gcc libc6-dev)
+if [ "${#pkgs[@]}" -eq 0 ]; then
   :
 elif [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
-  echo "setup: installing libllvm19 (for Mitsuba's LLVM variants)"
-  apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null \
-    || echo "setup: warning: could not install libllvm19; lightlab will fall back to scalar_rgb"
+  echo "setup: installing ${pkgs[*]} (libllvm19: Mitsuba's LLVM variants; gcc: the SimAM kernel)"
+  apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${pkgs[@]}" >/dev/null \
+    || echo "setup: warning: could not install ${pkgs[*]}; lightlab falls back to scalar_rgb / eager SimAM"
 else
-  echo "setup: not root, libLLVM >= 16 not found: skipping; lightlab will use scalar_rgb (slower)"
+  echo "setup: not root, missing ${pkgs[*]}: skipping; lightlab falls back to scalar_rgb / eager SimAM (slower)"
 fi
 
 # torch is pinned: 2.13.0 is the CPU wheel; an unpinned torch pulls a multi-GB CUDA build.

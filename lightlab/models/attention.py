@@ -117,11 +117,17 @@ class SimAM(nn.Module, _GateStats):
         return torch.sigmoid(e_inv)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not torch.is_grad_enabled() and not _RECORDING["on"]:
+        if not torch.is_grad_enabled():
             from lightlab.models.kernels import simam_forward
 
-            y = simam_forward(x, self.lam)
-            return y if y is not None else self._forward_inplace(x)
+            recording = _RECORDING["on"]
+            fused = simam_forward(x, self.lam, gate_stats=recording)
+            if fused is not None:
+                if recording:
+                    fused, self.last_gate_stats = fused
+                return fused
+            if not recording:
+                return self._forward_inplace(x)
         g = self.gate(x)
         self._record(g)
         return x * g

@@ -71,7 +71,8 @@ def _build() -> ctypes.CDLL:
             tmp.unlink(missing_ok=True)
     lib = ctypes.CDLL(str(out))
     fn = lib.lightlab_simam_forward
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_float]
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_float,
+                   ctypes.POINTER(ctypes.c_double)]
     fn.restype = None
     return lib
 
@@ -90,9 +91,10 @@ def _library() -> ctypes.CDLL | None:
     return _state["lib"]
 
 
-def simam_forward(x: torch.Tensor, lam: float) -> torch.Tensor | None:
+def simam_forward(x: torch.Tensor, lam: float, gate_stats: bool = False):
     """SimAM of an NCHW float32 CPU tensor with the fused kernel (no autograd), or ``None``
-    where the kernel does not apply (other dtype/device/layout, disabled, or unavailable)."""
+    where the kernel does not apply (other dtype/device/layout, disabled, or unavailable).
+    With ``gate_stats``: ``(out, {"mean", "std"})`` of the gate (population std)."""
     if (x.device.type != "cpu" or x.dtype != torch.float32 or x.dim() != 4 or not x.is_contiguous()
             or x.numel() == 0 or not fused_simam_enabled()):
         return None
@@ -100,8 +102,13 @@ def simam_forward(x: torch.Tensor, lam: float) -> torch.Tensor | None:
     if lib is None:
         return None
     out = torch.empty_like(x)
-    lib.lightlab_simam_forward(x.data_ptr(), out.data_ptr(), x.shape[0] * x.shape[1], x.shape[2] * x.shape[3], lam)
-    return out
+    moments = (ctypes.c_double * 2)(0.0, 0.0) if gate_stats else None
+    lib.lightlab_simam_forward(x.data_ptr(), out.data_ptr(), x.shape[0] * x.shape[1], x.shape[2] * x.shape[3], lam,
+                               moments)
+    if not gate_stats:
+        return out
+    mean = moments[0] / x.numel()
+    return out, {"mean": mean, "std": max(moments[1] / x.numel() - mean * mean, 0.0) ** 0.5}
 
 
 def kernel_status() -> str:

@@ -52,8 +52,10 @@ static double plane_sum(const float *x, long n, float mu, int squared) {
 }
 
 /* x, out: `planes` contiguous planes of `hw` floats each (N*C planes of an NCHW tensor);
-   out may alias x. */
-void lightlab_simam_forward(const float *x, float *out, long planes, long hw, float lam) {
+   out may alias x. gate_moments: NULL, or two doubles to which the sum and the sum of squares
+   of every gate value are added (the statistics lightlab logs per light level), so that
+   recording them does not need the slow eager path. */
+void lightlab_simam_forward(const float *x, float *out, long planes, long hw, float lam, double *gate_moments) {
     for (long p = 0; p < planes; ++p) {
         const float *xp = x + p * hw;
         float *op = out + p * hw;
@@ -61,10 +63,24 @@ void lightlab_simam_forward(const float *x, float *out, long planes, long hw, fl
         const double v = plane_sum(xp, hw, mu, 1) / (double)(hw > 1 ? hw - 1 : 1);
         const float a = (float)(-0.25 * LOG2E / (v + (double)lam));
         const float b = (float)(-0.5 * LOG2E);
+        if (!gate_moments) {
 #pragma omp simd
+            for (long i = 0; i < hw; ++i) {
+                const float d = xp[i] - mu;
+                op[i] = xp[i] / (1.0f + exp2_nonpositive(d * d * a + b));
+            }
+            continue;
+        }
+        float g_sum = 0.0f, g_sq = 0.0f;  /* per plane: at most hw values in [0.62, 1] */
+#pragma omp simd reduction(+ : g_sum, g_sq)
         for (long i = 0; i < hw; ++i) {
             const float d = xp[i] - mu;
-            op[i] = xp[i] / (1.0f + exp2_nonpositive(d * d * a + b));
+            const float g = 1.0f / (1.0f + exp2_nonpositive(d * d * a + b));
+            op[i] = xp[i] * g;
+            g_sum += g;
+            g_sq += g * g;
         }
+        gate_moments[0] += g_sum;
+        gate_moments[1] += g_sq;
     }
 }
