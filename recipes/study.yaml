@@ -14,6 +14,8 @@
 #   History: the first run (commit 4f576d1, rgb 400 steps, no refiner) took 4 367 s = 73 min; turning
 #   the refiner on over those units (200 steps, 2 iterations) took 1 148 s more, so rgb steps went
 #   400 -> 300 to keep a from-scratch run with the refiner (3 iterations) under 90 min.
+#   Measured from scratch (commit 700be59, render included): 4 837 s = 81 min. Result: README and
+#   results/study_2026-12-13_refiner/.
 # Metric choice (fixed before any attention variant was run): a baseline-only pilot at these
 # settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d <= 0.4 % at every level for both
 # families (rotation is not learned at ~1 % of the papers' training), so a comparison on
