@@ -7,9 +7,9 @@
 # 1 torch thread each, batch 8, 128x96 frames; step = fwd + bwd + Adam incl. data loading):
 #   rgb  S none: 0.99 s per step (8 of 16 detector and 16 of 32 selector references per step)
 #   rgbd S none: 0.63 s per step;  Refiner-Lite: 0.35 s per step on the frozen backbone
-#   prediction per unit (5 levels x 232 targets): rgbd ~35 s, rgb with 3 refiner iterations ~165 s
+#   prediction per unit (5 levels x 232 targets): rgbd ~35 s, rgb with 3 refiner iterations 170-215 s
 #   (ECA/SimAM units train 6 %/22 % slower: means over variants 1.08 and 0.67 s per step)
-#   work: 9 x (300 x 1.08 + 200 x 0.35 + 165) + 9 x (600 x 0.67 + 35) s ~ 9 000 s of one core
+#   work: 9 x (300 x 1.08 + 200 x 0.35 + 190) + 9 x (600 x 0.67 + 35) s ~ 9 200 s of one core
 #   -> ~75 min on 2 workers, + render ~2.5 min, evaluation + cost table ~2 min: ~80 min.
 #   History: the first run (commit 4f576d1, rgb 400 steps, no refiner) took 4 367 s = 73 min; turning
 #   the refiner on over those units (200 steps, 2 iterations) took 1 148 s more, so rgb steps went

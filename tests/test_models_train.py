@@ -53,7 +53,6 @@ def test_rgb_batch_reference_subsets(toy):
     in-plane angle) are taken inside that subset, and the encoders return one map per index."""
     from lightlab.models.data import load_frames, load_objects
     from lightlab.bop.reader import BopDataset
-    from lightlab.models.geometry import inplane_angle, look_at_rotation
     from lightlab.models.rgb import RGBPoseModel, build_references
     from lightlab.models.train import rgb_batch
 
@@ -186,7 +185,7 @@ def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
 
     from lightlab.errors import LightlabError
     from lightlab.models.study import run_study
-    from lightlab.models.train import file_sha256
+    from lightlab.io.atomic import file_sha256
 
     def recipe(extra):
         p = tmp_path / "study.yaml"
@@ -198,7 +197,7 @@ def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
 
     out = tmp_path / "out"
     run_study(recipe(""), out, log=lambda m: None)
-    rgb, rgbd = out / "units" / "rgbnones0", out / "units" / "rgbdnones0"
+    rgb = out / "units" / "rgbnones0"
     before = file_sha256(rgb / "model.pt")
     rgbd_csv = next((out / "results").glob("rgbdnones0_*L1.csv"))
     rgbd_mtime = rgbd_csv.stat().st_mtime_ns

@@ -89,6 +89,13 @@ def atomic_write_json(path: str | os.PathLike, content: Any, *, pretty: bool = F
     return atomic_write_text(path, text)
 
 
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
     """Read JSON (``.json`` or ``.json.gz``); optionally convert digit keys to int
     at the top level, as bop_toolkit's ``load_json(keys_to_int=True)`` does."""

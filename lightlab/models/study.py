@@ -25,7 +25,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from lightlab.errors import LightlabError, RecipeError
-from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, read_json
+from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256, read_json
 
 DATASET_NAME = "lightlab"
 
@@ -228,8 +228,8 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
                     raise LightlabError("study unit was trained with other settings", file=str(udir / "done.json"),
                                         where="training.steps", expected=f"{family_steps(tr, v.family)} steps",
                                         found=f"{done.get('steps')} steps; use a new --out, or delete {udir}")
-                have, want = _refiner_state(done), _refiner_state({"refiner_steps": want_refiner,
-                                                                   "refine_iters": tr.refine_iters})
+                have = _refiner_state(done.get("refiner_steps"), done.get("refine_iters"))
+                want = _refiner_state(want_refiner, tr.refine_iters)
                 if have == want:
                     log(f"[{name}] trained (resumed)")
                     continue
@@ -366,10 +366,11 @@ def _agg_metric(evals: dict, v, seeds: list[int], metric: str, level_ids: list[s
     return per_level
 
 
-def _refiner_state(rec: dict) -> tuple:
-    """(refiner steps, test iterations) of a unit record; (0, None) without a refiner."""
-    steps = int(rec.get("refiner_steps") or 0)
-    return (steps, int(rec.get("refine_iters", 3)) if steps else None)
+def _refiner_state(steps, iters) -> tuple:
+    """(refiner steps, test iterations) as compared on resume; (0, None) without a refiner
+    (records written before the refiner existed have neither key)."""
+    steps = int(steps or 0)
+    return (steps, int(iters if iters is not None else 3) if steps else None)
 
 
 def _train_unit(item, log=None) -> str:
@@ -408,25 +409,25 @@ def _train_unit(item, log=None) -> str:
                "versions": ck["versions"], "steps": cfg.steps, "refiner_steps": 0}
         atomic_write_json(udir / "done.json", rec, pretty=True)
     rec = read_json(udir / "done.json")
-    if _refiner_state(rec) != _refiner_state({"refiner_steps": cfg.refiner_steps, "refine_iters": cfg.refine_iters}):
+    if _refiner_state(rec.get("refiner_steps"), rec.get("refine_iters")) != _refiner_state(cfg.refiner_steps,
+                                                                                          cfg.refine_iters):
         base = udir / "base.pt"
         if not base.is_file():  # model.pt is still the unrefined checkpoint
             atomic_write_bytes(base, (udir / "model.pt").read_bytes())
         base_ck = read_checkpoint(base)
+        rec.update({"refiner_steps": cfg.refiner_steps, "refine_iters": cfg.refine_iters, "refiner_train_time_s": 0.0,
+                    "refiner_loss_first10": None, "refiner_loss_last10": None})
         if cfg.refiner_steps > 0:
             log(f"[{name}] refiner {cfg.refiner_steps} steps x {cfg.batch} on the frozen model")
+            n0 = len(base_ck["losses"])
             ck = refine_checkpoint(base_ck, cfg.refiner_steps, cfg.refine_iters, cfg.threads,
-                                   progress=progress_for("refiner", cfg.refiner_steps, len(base_ck["losses"])),
-                                   dataset=cfg.dataset)
+                                   progress=progress_for("refiner", cfg.refiner_steps, n0), dataset=cfg.dataset)
             save_checkpoint(ck, udir / "model.pt")
+            rec.update({"refiner_train_time_s": ck["refiner_train_time_s"],
+                        "refiner_loss_first10": float(np.mean(ck["losses"][n0:n0 + 10])),
+                        "refiner_loss_last10": float(np.mean(ck["losses"][-10:]))})
         else:  # the unrefined checkpoint, byte for byte
-            ck = base_ck
             atomic_write_bytes(udir / "model.pt", base.read_bytes())
-        n0 = len(base_ck["losses"])
-        rec.update({"refiner_steps": cfg.refiner_steps, "refine_iters": cfg.refine_iters,
-                    "refiner_train_time_s": ck.get("refiner_train_time_s", 0.0) if cfg.refiner_steps else 0.0,
-                    "refiner_loss_first10": float(np.mean(ck["losses"][n0:n0 + 10])) if cfg.refiner_steps else None,
-                    "refiner_loss_last10": float(np.mean(ck["losses"][-10:])) if cfg.refiner_steps else None})
         atomic_write_json(udir / "done.json", rec, pretty=True)
     _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads, log)
     return name
@@ -434,8 +435,6 @@ def _train_unit(item, log=None) -> str:
 
 def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads, log=None) -> list[str]:
     from lightlab.models.train import predict
-
-    from lightlab.models.train import file_sha256
 
     model = Path(udir) / "model.pt"
     sha = file_sha256(model)

@@ -26,7 +26,7 @@ import torch
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError, LightlabError
 from lightlab.eval.results import HEADER as RESULTS_HEADER, format_results_row
-from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256
 from lightlab.models.attention import ATTENTION_KINDS, gate_stats, recording_gates
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
                                   frame_spec, load_frames, load_objects, sample_crop, visib_mask)
@@ -493,19 +493,12 @@ def load_checkpoint(path: str | Path) -> tuple[torch.nn.Module, dict]:
     p = Path(path)
     if not p.is_file():
         raise LightlabError("checkpoint not found", file=str(p), expected="a file written by 'lightlab train'", found="no such file")
-    return _model_from_checkpoint(torch.load(p, map_location="cpu", weights_only=False))
+    return _model_from_checkpoint(read_checkpoint(p))
 
 
 def read_checkpoint(path: str | Path) -> dict:
     """The checkpoint dict as saved (no model built)."""
     return torch.load(Path(path), map_location="cpu", weights_only=False)
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes (identifies the checkpoint a prediction came from)."""
-    import hashlib
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _model_from_checkpoint(ckpt: dict) -> tuple[torch.nn.Module, dict]:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from lightlab import __version__
 from lightlab.errors import LightlabError
-from lightlab.io.atomic import atomic_write_json, atomic_write_text, read_json, sweep_temp_files
+from lightlab.io.atomic import atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
 from lightlab.plan import types as T
 
 STATE_DIR = ".lightlab"
@@ -136,7 +136,7 @@ def _manifest(root: Path) -> dict:
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root).as_posix()
         if p.is_file() and not rel.startswith(STATE_DIR) and rel not in ("lightlab_info.json", "lightlab_run.json"):
-            files[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+            files[rel] = file_sha256(p)
     return files
 
 
