@@ -163,13 +163,84 @@ def test_map_convention_matches_mitsuba():
     assert em.zup_to_map_uv([0, 1, 0]) == pytest.approx((0.0, 0.5))
 
 
+def _ply_arrays(path: Path) -> tuple[str, np.ndarray, bytes]:
+    """(header, vertex float columns, face bytes) of a binary little-endian float32 PLY."""
+    data = path.read_bytes()
+    body = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:body].decode()
+    n_vertices = int(next(ln for ln in header.splitlines() if ln.startswith("element vertex")).split()[2])
+    n_columns = sum(1 for ln in header.splitlines() if ln.startswith("property float"))
+    vertex_bytes = n_vertices * n_columns * 4
+    vertices = np.frombuffer(data[body:body + vertex_bytes], dtype="<f4").reshape(n_vertices, n_columns)
+    return header, vertices, data[body + vertex_bytes:]
+
+
+def _assert_close_tree(a, b, where: str, rel: float = 1e-6, abs_: float = 2e-3) -> None:
+    """Equal structure; numbers within ``abs_ + rel * |b|`` (volumes are rounded to 1e-3 mm^3)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and sorted(a) == sorted(b), where
+        for k in a:
+            _assert_close_tree(a[k], b[k], f"{where}.{k}", rel, abs_)
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_close_tree(x, y, f"{where}[{i}]", rel, abs_)
+    elif isinstance(a, (int, float)) and not isinstance(a, bool):
+        assert isinstance(b, (int, float)) and abs(a - b) <= abs_ + rel * abs(b), (where, a, b)
+    else:
+        assert a == b, where
+
+
+def assert_asset_matches(built: Path, shipped: Path) -> None:
+    """The asset ``built`` on this machine equals the ``shipped`` one up to cross-CPU round-off:
+    mesh positions within 1e-4 mm and normals within 1e-4, faces and headers exact; JSON/YAML
+    numbers within 1e-6 relative (+ 2e-3 absolute for the rounded volumes); EXR pixels within
+    1e-3 relative (maps are stored with 12-bit mantissas, a step of 2.4e-4); other files exact."""
+    import yaml
+
+    suffix = built.suffix.lower()
+    if suffix == ".ply":
+        (h1, v1, f1), (h2, v2, f2) = _ply_arrays(built), _ply_arrays(shipped)
+        assert h1 == h2 and f1 == f2, shipped
+        np.testing.assert_allclose(v1, v2, rtol=0, atol=1e-4, err_msg=str(shipped))
+    elif suffix == ".json":
+        import json
+
+        _assert_close_tree(json.loads(built.read_text()), json.loads(shipped.read_text()), str(shipped))
+    elif suffix in (".yaml", ".yml"):
+        _assert_close_tree(yaml.safe_load(built.read_text()), yaml.safe_load(shipped.read_text()), str(shipped))
+    elif suffix == ".exr":
+        np.testing.assert_allclose(read_exr(built), read_exr(shipped), rtol=1e-3, atol=0, err_msg=str(shipped))
+    else:
+        assert built.read_bytes() == shipped.read_bytes(), shipped
+
+
 @pytest.mark.slow
 def test_build_is_deterministic_and_scenes_are_up_to_date(tmp_path):
-    out = tmp_path / "scenes"
-    subprocess.run([sys.executable, str(ROOT / "tools" / "build_assets.py"), "--out", str(out)],
-                   check=True, capture_output=True)
-    built = sorted(p.relative_to(out) for p in out.rglob("*") if p.is_file())
+    """The shipped ``scenes/`` are what ``tools/build_assets.py`` builds (within cross-CPU
+    round-off, see :func:`assert_asset_matches`), and two builds on one machine are byte-identical."""
+    builds = []
+    for run in ("a", "b"):
+        out = tmp_path / run
+        subprocess.run([sys.executable, str(ROOT / "tools" / "build_assets.py"), "--out", str(out)],
+                       check=True, capture_output=True)
+        builds.append(out)
+    built = sorted(p.relative_to(builds[0]) for p in builds[0].rglob("*") if p.is_file())
     shipped = sorted(p.relative_to(ROOT / "scenes") for p in (ROOT / "scenes").rglob("*") if p.is_file())
     assert built == shipped
     for rel in built:
-        assert (out / rel).read_bytes() == (ROOT / "scenes" / rel).read_bytes(), rel
+        assert (builds[0] / rel).read_bytes() == (builds[1] / rel).read_bytes(), rel
+        assert_asset_matches(builds[0] / rel, ROOT / "scenes" / rel)
+
+
+def test_asset_comparison_catches_a_moved_vertex(tmp_path):
+    """The tolerance comparison is not vacuous: a 1 mm move of one vertex fails it."""
+    shipped = ROOT / "scenes" / "objects" / "can" / "body.ply"
+    header, vertices, faces = _ply_arrays(shipped)
+    moved = vertices.copy()
+    moved[0, 0] += 1.0
+    copy = tmp_path / "body.ply"
+    copy.write_bytes(header.encode() + moved.astype("<f4").tobytes() + faces)
+    assert_asset_matches(shipped, shipped)
+    with pytest.raises(AssertionError):
+        assert_asset_matches(copy, shipped)

@@ -355,13 +355,30 @@ OBJECTS = [
 ]
 
 
+# Absolute grids applied before the float32 cast: float64 round-off differs between CPUs (SIMD
+# sin/cos, summation order) by ~1e-17, and float32 keeps such values when they sit near 0 (a normal
+# component of +4e-18 on one CPU was -4e-19 on another). Snapping to a grid far coarser than that
+# noise, and far finer than float32's resolution at object scale, gives the same bytes everywhere.
+POSITION_GRID_DECIMALS = 6  # 1e-6 mm
+NORMAL_GRID_DECIMALS = 6  # 1e-6 of a unit normal
+
+
+def snap(values, decimals: int) -> np.ndarray:
+    """``values`` rounded to ``10**-decimals`` with -0.0 turned into 0.0 (float64)."""
+    return np.round(np.asarray(values, dtype=np.float64), decimals) + 0.0
+
+
 def to_f32(m: trimesh.Trimesh, offset) -> trimesh.Trimesh:
-    v = (np.asarray(m.vertices, dtype=np.float64) + offset).astype(np.float32).astype(np.float64)
+    v = snap(np.asarray(m.vertices, dtype=np.float64) + offset, POSITION_GRID_DECIMALS)
+    v = v.astype(np.float32).astype(np.float64)
     return trimesh.Trimesh(v, np.asarray(m.faces, dtype=np.int64), process=False)
 
 
 def ply_bytes(m: trimesh.Trimesh) -> bytes:
-    return trimesh.exchange.ply.export_ply(m, encoding="binary", vertex_normal=True)
+    """Binary PLY with vertex normals snapped to a grid (see ``NORMAL_GRID_DECIMALS``)."""
+    normals = snap(m.vertex_normals, NORMAL_GRID_DECIMALS)
+    snapped = trimesh.Trimesh(m.vertices, m.faces, vertex_normals=normals, process=False)
+    return trimesh.exchange.ply.export_ply(snapped, encoding="binary", vertex_normal=True)
 
 
 def clean(x: float) -> float:
@@ -373,7 +390,7 @@ def diameter_mm(verts: np.ndarray) -> float:
     from scipy.spatial import ConvexHull, distance
 
     hv = verts[ConvexHull(verts).vertices]
-    return float(distance.pdist(hv).max())
+    return round(float(distance.pdist(hv).max()), POSITION_GRID_DECIMALS)
 
 
 def build_objects(out: Path) -> None:

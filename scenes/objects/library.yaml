@@ -25,7 +25,7 @@ objects:
     faces: 1024
     watertight: true
     winding_consistent: true
-    volume_mm3: 19561.492
+    volume_mm3: 19561.491
   symmetry: none (blade and handle differ)
   symmetries_discrete: []
   symmetries_continuous: []
@@ -117,7 +117,7 @@ objects:
     faces: 2432
     watertight: true
     winding_consistent: true
-    volume_mm3: 123786.386
+    volume_mm3: 123786.387
   - name: handle
     file: handle.ply
     material: ceramic_white
@@ -125,7 +125,7 @@ objects:
     faces: 1056
     watertight: true
     winding_consistent: true
-    volume_mm3: 7259.446
+    volume_mm3: 7259.445
   symmetry: none (the handle breaks the rotational symmetry)
   symmetries_discrete: []
   symmetries_continuous: []
@@ -142,7 +142,7 @@ objects:
     faces: 5904
     watertight: true
     winding_consistent: true
-    volume_mm3: 359512.038
+    volume_mm3: 359512.037
   symmetry: 'continuous about Z (kept plain on purpose: a ring-pull would break it)'
   symmetries_discrete: []
   symmetries_continuous:
