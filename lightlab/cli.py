@@ -34,12 +34,19 @@ def _overrides(args) -> dict:
     return out
 
 
+def allow_external_paths_flag(p) -> None:
+    """The one flag that lets a recipe read files outside its folder and lightlab's scenes/."""
+    p.add_argument("--allow-external-paths", action="store_true",
+                   help="let the recipe read meshes, envmaps and patterns outside its own folder and lightlab's "
+                        "scenes/ (off by default, so a recipe from elsewhere cannot read arbitrary files)")
+
+
 def cmd_render(args) -> int:
     from lightlab.pipeline.run import Shard, render_plan
     from lightlab.pipeline.summary import print_summary
     from lightlab.plan.build import plan_from_file
 
-    plan = plan_from_file(args.recipe, _overrides(args))
+    plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     shard = Shard.parse(args.shard) if args.shard else None
     summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
                           overwrite=args.overwrite, progress=not args.quiet)
@@ -52,7 +59,7 @@ def cmd_merge(args) -> int:
     from lightlab.plan.build import plan_from_file
     from lightlab.render.variants import resolve_variant
 
-    plan = plan_from_file(args.recipe, _overrides(args))
+    plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     root = merge_datasets(args.sources, args.out, plan, resolve_variant(plan.render.variant).variant)
     print(f"merged {len(args.sources)} shard folders into {root}")
     return 0
@@ -61,7 +68,7 @@ def cmd_merge(args) -> int:
 def cmd_check(args) -> int:
     from lightlab.plan.build import plan_from_file
 
-    plan = plan_from_file(args.recipe, _overrides(args))
+    plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     n_img = sum(len(s.views) for s in plan.scenes)
     levels = len(plan.lighting.levels) if plan.lighting else 1
     print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels, "
@@ -83,7 +90,8 @@ def cmd_preview(args) -> int:
     from lightlab.pipeline.preview import preview
 
     out = preview(args.recipe, args.out, views=args.views, spp=args.spp, width=args.width,
-                  overrides=_overrides(argparse.Namespace(spp=None, variant=args.variant, set=args.set)))
+                  overrides=_overrides(argparse.Namespace(spp=None, variant=args.variant, set=args.set)),
+                  allow_external_paths=args.allow_external_paths)
     print(f"wrote {out}")
     return 0
 
@@ -112,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--variant", help="Mitsuba variant: auto, llvm_ad_rgb, scalar_rgb, cuda_ad_rgb, ...")
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override any recipe value by its dotted path, e.g. camera.width=320 (repeatable)")
+        allow_external_paths_flag(p)
 
     p = sub.add_parser("render", help="render a recipe into a BOP dataset (resumable)")
     p.add_argument("recipe", help="recipe YAML")
@@ -144,6 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=256, help="tile width in px (height keeps the aspect)")
     p.add_argument("--variant", default=None)
     p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    allow_external_paths_flag(p)
     p.set_defaults(func=cmd_preview)
 
     p = sub.add_parser("schema", help="print the JSON Schema of recipes (for editors)")

@@ -19,7 +19,7 @@ def fresh(monkeypatch, tmp_path):
     """Empty per-process cache and warning memory, and a private cache dir."""
     monkeypatch.setattr(variants, "_process_cache", {})
     monkeypatch.setattr(variants, "_warned", set())
-    monkeypatch.setenv("LIGHTLAB_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("LIGHTLAB_CACHE", str(tmp_path))
     monkeypatch.delenv("DRJIT_LIBLLVM_PATH", raising=False)
     return tmp_path
 
@@ -44,7 +44,7 @@ def test_auto_resolves_to_llvm_here(fresh, monkeypatch):
         choice = variants.resolve_variant("auto")
     assert choice.variant == "llvm_ad_rgb"
     assert choice.warning is None
-    cache = json.loads((fresh / "variant_probe.json").read_text())
+    cache = json.loads((fresh / "probe" / "variant_probe.json").read_text())
     (key, entry), = cache.items()
     assert key.startswith("llvm_ad_rgb|3.9.") and sys.executable in key
     assert entry == {"ok": True, "detail": ""}

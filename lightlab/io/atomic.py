@@ -7,6 +7,7 @@ files carry the suffix ``.lightlab-tmp`` so that a resumed run can sweep them.
 
 from __future__ import annotations
 
+import gzip
 import io
 import json
 import os
@@ -14,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from lightlab.errors import LightlabError
 
 TMP_SUFFIX = ".lightlab-tmp"
 
@@ -98,15 +101,25 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
     """Read JSON (``.json`` or ``.json.gz``); optionally convert digit keys to int
-    at the top level, as bop_toolkit's ``load_json(keys_to_int=True)`` does."""
+    at the top level, as bop_toolkit's ``load_json(keys_to_int=True)`` does. A file that is
+    not UTF-8 JSON (truncated by a crash, or garbage) raises a located ``LightlabError``."""
     path = Path(path)
-    if path.suffix == ".gz":
-        import gzip
-        with gzip.open(path, "rt", encoding="utf-8") as fh:
-            content = json.load(fh)
-    else:
-        with open(path, encoding="utf-8") as fh:
-            content = json.load(fh)
+    try:
+        if path.suffix == ".gz":
+            with gzip.open(path, "rt", encoding="utf-8") as fh:
+                content = json.load(fh)
+        else:
+            with open(path, encoding="utf-8") as fh:
+                content = json.load(fh)
+    except json.JSONDecodeError as e:
+        raise LightlabError("not valid JSON (truncated or damaged?)", file=str(path),
+                            where=f"line {e.lineno} column {e.colno}", expected="a complete JSON file",
+                            found=e.msg) from None
+    except (UnicodeDecodeError, EOFError, OSError) as e:
+        if isinstance(e, FileNotFoundError):
+            raise
+        raise LightlabError("cannot read JSON file", file=str(path), expected="a readable UTF-8 JSON file",
+                            found=f"{type(e).__name__}: {e}") from None
     if keys_to_int and isinstance(content, dict):
         content = {(int(k) if isinstance(k, str) and k.lstrip("-").isdigit() else k): v
                    for k, v in content.items()}

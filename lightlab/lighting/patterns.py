@@ -32,12 +32,17 @@ def pattern_image(name: str, size_px: int = 256) -> np.ndarray:
 
 
 def builtin_pattern_path(name: str) -> Path:
-    """Path of the cached PNG for a builtin pattern (created on first use)."""
-    from lightlab.io.atomic import atomic_write_png
-    from lightlab.io.cache import cache_dir
+    """Path of the cached PNG for a builtin pattern in the user's private cache. The file is
+    (re)written whenever its bytes differ from the pattern's, so a damaged or replaced file
+    is never rendered."""
+    from lightlab.io.atomic import atomic_write_bytes, png_bytes
+    from lightlab.io.cache import check_private_file, private_cache_dir
 
-    path = cache_dir("patterns") / f"{name}.png"
-    if not path.exists():
-        rgb = np.repeat(pattern_image(name)[..., None], 3, axis=2)
-        atomic_write_png(path, rgb)
+    expected = png_bytes(np.repeat(pattern_image(name)[..., None], 3, axis=2))
+    path = private_cache_dir("patterns") / f"{name}.png"
+    if path.exists():
+        check_private_file(path)
+        if path.read_bytes() == expected:
+            return path
+    atomic_write_bytes(path, expected)
     return path

@@ -38,6 +38,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("study", help="baseline vs ECA vs SimAM across light levels (resumable)")
     p.add_argument("recipe", metavar="STUDY_YAML")
     p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--allow-external-paths", action="store_true",
+                   help="let the study name a dataset recipe or folder outside its own folder")
     p.set_defaults(func=cmd_study)
 
 
@@ -78,6 +80,6 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from lightlab.models.study import run_study
 
-    res = run_study(args.recipe, args.out, log=_log)
+    res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths)
     _log(f"report: {args.out}/study_report.md ({res['wall_s']:.0f} s)")
     return 0

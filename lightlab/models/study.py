@@ -25,6 +25,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from lightlab.errors import LightlabError, RecipeError
+from lightlab.io.paths import ExternalPathError, resolve_recipe_file
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256, read_json
 
 DATASET_NAME = "lightlab"
@@ -177,8 +178,18 @@ def _fmt(v: float, pts: bool = True) -> str:
     return f"{100 * v:+.1f}" if pts else f"{100 * v:.1f}"
 
 
-def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
-    """Run (or resume) a study; returns the ``study.json`` content."""
+def _study_file(study_path: Path, where: str, value: str, allow_external_paths: bool) -> Path:
+    """A path the study names, under the same rule as recipes (:mod:`lightlab.io.paths`)."""
+    try:
+        return resolve_recipe_file(study_path.resolve().parent, value, (), allow_external_paths)
+    except ExternalPathError as e:
+        raise LightlabError("path is outside the study recipe's folder", file=str(study_path), where=where,
+                            expected=e.expected, found=f"{value} -> {e.resolved}") from None
+
+
+def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_external_paths: bool = False) -> dict:
+    """Run (or resume) a study; returns the ``study.json`` content. The dataset recipe or
+    folder it names must lie inside the study recipe's folder unless ``allow_external_paths``."""
     import torch
 
     from lightlab.bop.reader import BopDataset
@@ -192,7 +203,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
 
     # 1. dataset
     if spec.dataset.dir:
-        ds_dir = (study_path.parent / spec.dataset.dir).resolve()
+        ds_dir = _study_file(study_path, "dataset.dir", spec.dataset.dir, allow_external_paths).resolve()
     else:
         ds_dir = out / "dataset"
         marker = out / "dataset.done.json"
@@ -202,7 +213,8 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
             log(f"rendering dataset from {spec.dataset.recipe} -> {ds_dir}")
             t0 = time.perf_counter()
             # the render is resumable on its own, shows progress, and uses every core
-            render_recipe(str(study_path.parent / spec.dataset.recipe), str(ds_dir), spec.dataset.overrides or None,
+            dataset_recipe = _study_file(study_path, "dataset.recipe", spec.dataset.recipe, allow_external_paths)
+            render_recipe(str(dataset_recipe), str(ds_dir), spec.dataset.overrides or None, allow_external_paths,
                           workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
             atomic_write_json(marker, {"recipe": spec.dataset.recipe, "render_s": time.perf_counter() - t0}, pretty=True)
         else:

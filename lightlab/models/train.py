@@ -483,22 +483,80 @@ def train_refiner(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], ob
     return losses
 
 
+CHECKPOINT_FORMAT = "lightlab-checkpoint/2"
+# numpy arrays of an RGB reference record, stored as float64 tensors (exact round trip)
+_REF_ARRAY_KEYS = ("R_la", "d_mm", "f_px", "dirs")
+
+
+def _plain(value, where: str):
+    """``value`` as data that ``torch.load(weights_only=True)`` accepts: tensors, str, int,
+    float, bool, None, lists and dicts of those (numpy scalars become Python numbers)."""
+    if isinstance(value, torch.Tensor) or value is None or isinstance(value, bool):
+        return value
+    for plain in (str, int, float):  # subclasses (torch's TorchVersion is a str) would be pickled by class
+        if isinstance(value, plain):
+            return plain(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        return {k: _plain(v, f"{where}.{k}") for k, v in value.items()}
+    raise TypeError(f"checkpoint field {where} has type {type(value).__name__}, which a weights-only "
+                    "checkpoint cannot hold")
+
+
 def save_checkpoint(ckpt: dict, path: str | Path) -> Path:
+    """Write a checkpoint (atomically) that loads with ``torch.load(weights_only=True)``: a
+    format tag, plain JSON-like metadata and tensors only, so loading one never runs code."""
+    data = {k: v for k, v in ckpt.items() if k != "refs"}
+    if "refs" in ckpt:
+        data["refs"] = {int(oid): {k: (torch.from_numpy(np.ascontiguousarray(v)) if k in _REF_ARRAY_KEYS else v)
+                                   for k, v in rec.items()} for oid, rec in ckpt["refs"].items()}
+    data = _plain(data, "checkpoint")
+    data["format"] = CHECKPOINT_FORMAT
     buf = io.BytesIO()
-    torch.save(ckpt, buf)
+    torch.save(data, buf)
     return atomic_write_bytes(path, buf.getvalue())
 
 
 def load_checkpoint(path: str | Path) -> tuple[torch.nn.Module, dict]:
-    p = Path(path)
-    if not p.is_file():
-        raise LightlabError("checkpoint not found", file=str(p), expected="a file written by 'lightlab train'", found="no such file")
-    return _model_from_checkpoint(read_checkpoint(p))
+    """The model (eval mode, CPU) and the checkpoint dict of a file written by :func:`save_checkpoint`."""
+    ckpt = read_checkpoint(path)
+    try:
+        return _model_from_checkpoint(ckpt)
+    except (TypeError, KeyError, ValueError, RuntimeError) as e:  # config or weights that do not fit the model
+        raise LightlabError("lightlab checkpoint does not describe a model this version can build", file=str(path),
+                            expected=f"a checkpoint written by 'lightlab train' (format {CHECKPOINT_FORMAT})",
+                            found=f"{type(e).__name__}: {str(e).strip()[:300]}") from None
 
 
 def read_checkpoint(path: str | Path) -> dict:
-    """The checkpoint dict as saved (no model built)."""
-    return torch.load(Path(path), map_location="cpu", weights_only=False)
+    """The checkpoint dict as saved (no model built). Loads tensors and plain data only
+    (``weights_only=True``): a pickle that would construct other objects is refused, and any
+    file that is not a lightlab checkpoint is a located :class:`LightlabError`."""
+    p = Path(path)
+    expected = f"a checkpoint written by 'lightlab train' (format {CHECKPOINT_FORMAT})"
+    if not p.is_file():
+        raise LightlabError("checkpoint not found", file=str(p), expected=expected, found="no such file")
+    try:
+        data = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unpickling/zip failure of an untrusted file is a user error
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise LightlabError("not a loadable lightlab checkpoint (only tensors and plain data are loaded)",
+                            file=str(p), expected=expected, found=f"{type(e).__name__}: {reason[:300]}") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        found = f"format {data.get('format')!r}" if isinstance(data, dict) else type(data).__name__
+        raise LightlabError("not a lightlab checkpoint of this version", file=str(p),
+                            expected=expected + "; retrain checkpoints from older lightlab versions", found=found)
+    missing = [k for k in ("config", "state_dict", "objects", "cls_of") if k not in data]
+    if missing:
+        raise LightlabError("lightlab checkpoint is incomplete", file=str(p), expected=expected,
+                            found="missing " + ", ".join(missing))
+    if "refs" in data:
+        data["refs"] = {int(oid): {k: (v.numpy() if k in _REF_ARRAY_KEYS else v) for k, v in rec.items()}
+                        for oid, rec in data["refs"].items()}
+    return data
 
 
 def _model_from_checkpoint(ckpt: dict) -> tuple[torch.nn.Module, dict]:

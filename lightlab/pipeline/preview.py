@@ -28,7 +28,7 @@ def scale_view(view: T.ViewSpec, width: int) -> T.ViewSpec:
 
 
 def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: int = 8, width: int = 256,
-            overrides: dict | None = None) -> Path:
+            overrides: dict | None = None, allow_external_paths: bool = False) -> Path:
     """Render ``views`` views of the first scene at ``spp`` and ``width`` px and
     write the level-by-view contact sheet; returns the PNG path."""
     from PIL import Image, ImageDraw
@@ -40,7 +40,7 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     from lightlab.render.variants import resolve_variant, set_variant
     from lightlab.io.atomic import atomic_write_png
 
-    plan = plan_from_file(recipe_path, dict(overrides or {}, **{"render.spp": spp}))
+    plan = plan_from_file(recipe_path, dict(overrides or {}, **{"render.spp": spp}), allow_external_paths)
     scene = plan.scenes[0]
     vs = [scale_view(v, width) for v in scene.views[:views]]
     scene = dataclasses.replace(scene, views=tuple(vs))

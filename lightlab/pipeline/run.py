@@ -29,7 +29,7 @@ from pathlib import Path
 
 from lightlab import __version__
 from lightlab.errors import LightlabError
-from lightlab.io.atomic import atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
+from lightlab.io.atomic import TMP_SUFFIX, atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
 from lightlab.plan import types as T
 
 STATE_DIR = ".lightlab"
@@ -77,6 +77,58 @@ def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | N
     return chosen
 
 
+# Entries lightlab writes at a dataset root (besides split folders); --overwrite clears only these.
+ROOT_FILES = frozenset({"camera.json", "dataset_info.md", "recipe.yaml", "lightlab_info.json", "lightlab_run.json",
+                        "test_targets_bop19.json", "test_targets_bop24.json"})
+ROOT_DIRS = frozenset({STATE_DIR, "models", "models_eval"})
+
+
+def _is_split_folder(path: Path) -> bool:
+    """A BOP split folder: a directory holding only numeric scene folders (and temp files)."""
+    return path.is_dir() and not path.is_symlink() and all(
+        (c.is_dir() and not c.is_symlink() and c.name.isdigit()) or c.name.endswith(TMP_SUFFIX)
+        for c in path.iterdir())
+
+
+def foreign_entries(root: Path) -> list[str]:
+    """Names at ``root`` that lightlab did not write: anything but its root files, model and
+    state folders, split folders of numeric scenes and its temporary files."""
+    foreign = []
+    for child in sorted(root.iterdir()):
+        if child.is_symlink():
+            foreign.append(child.name)
+        elif child.name in ROOT_FILES and child.is_file() or child.name.endswith(TMP_SUFFIX):
+            continue
+        elif child.name in ROOT_DIRS and child.is_dir() or _is_split_folder(child):
+            continue
+        else:
+            foreign.append(child.name)
+    return foreign
+
+
+def _check_clearable(root: Path, recipe_path: str) -> None:
+    """Refuse to clear a folder that holds the recipe, the working directory or the home folder,
+    or any file lightlab did not write (``--overwrite`` must never delete a user's files)."""
+    target = root.resolve()
+    cwd = Path.cwd().resolve()
+    protected = {cwd, *cwd.parents, Path.home().resolve(), Path(target.anchor)}
+    recipe = Path(recipe_path).resolve()
+    why = None
+    if target in protected:
+        why = "it is the working directory, one of its parents, the home folder or a filesystem root"
+    elif target in recipe.parents:
+        why = f"it holds the recipe {recipe}"
+    if why is None:
+        foreign = foreign_entries(root)
+        if foreign:
+            shown = ", ".join(foreign[:8]) + (f" and {len(foreign) - 8} more" if len(foreign) > 8 else "")
+            why = f"it holds files lightlab did not write: {shown}"
+    if why:
+        raise LightlabError(f"--overwrite will not clear {root}: {why}",
+                            expected="a dataset folder that lightlab wrote (marked by .lightlab/state.json) and "
+                                     "that holds nothing else; move your files out, or render into a new --out")
+
+
 def _prepare_root(plan: T.DatasetPlan, root: Path, overwrite: bool) -> None:
     state_path = root / STATE_DIR / "state.json"
     h = plan_hash(plan)
@@ -88,16 +140,16 @@ def _prepare_root(plan: T.DatasetPlan, root: Path, overwrite: bool) -> None:
                     f"{root} holds a dataset rendered from a different recipe "
                     f"(plan {state.get('plan_hash')} from {state.get('recipe_path')}, now {h})",
                     expected="the same recipe and lightlab version to resume, or --overwrite to start again")
+            _check_clearable(root, plan.recipe_path)
             for child in root.iterdir():
                 if child.is_dir():
                     shutil.rmtree(child)
                 else:
                     child.unlink()
     elif root.exists() and any(p for p in root.iterdir() if p.name != STATE_DIR):
-        if not overwrite:
-            raise LightlabError(f"{root} exists and is not a lightlab dataset folder",
-                                expected="a new or empty folder, or --overwrite")
-        shutil.rmtree(root)
+        raise LightlabError(f"{root} exists and is not a lightlab dataset folder",
+                            expected="a new or empty folder (--overwrite only clears folders lightlab "
+                                     "rendered, marked by .lightlab/state.json)")
     root.mkdir(parents=True, exist_ok=True)
     sweep_temp_files(root)
     atomic_write_json(state_path, {"plan_hash": h, "recipe_path": plan.recipe_path, "lightlab": __version__},
@@ -344,11 +396,12 @@ def _append_run_record(root: Path, summary: RunSummary, workers: int, shard: Sha
     atomic_write_json(path, {"runs": runs}, pretty=True)
 
 
-def render_recipe(recipe_path: str, out_dir: str, overrides: dict | None = None, **kwargs) -> Path:
+def render_recipe(recipe_path: str, out_dir: str, overrides: dict | None = None, allow_external_paths: bool = False,
+                  **kwargs) -> Path:
     """Plan and render a recipe file; returns the dataset root (see render_plan)."""
     from lightlab.plan.build import plan_from_file
 
-    plan = plan_from_file(recipe_path, overrides)
+    plan = plan_from_file(recipe_path, overrides, allow_external_paths)
     kwargs.setdefault("progress", False)
     summary = render_plan(plan, out_dir, **kwargs)
     if not summary.finalized:

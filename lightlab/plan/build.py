@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lightlab.assets.envmaps import scenes_root
 from lightlab.errors import LightlabError, Problem, RecipeError
+from lightlab.io.paths import ExternalPathError, resolve_recipe_file
 from lightlab.plan import types as T
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
 from lightlab.plan.views import shell_direction
@@ -24,9 +26,10 @@ from lightlab.recipe.schema import ROLES, LightConfig, Recipe
 class _Ctx:
     """Carries the recipe file and its line index so errors can be located."""
 
-    def __init__(self, recipe_path: str):
+    def __init__(self, recipe_path: str, allow_external_paths: bool = False):
         self.file = recipe_path
         self.base_dir = Path(recipe_path).resolve().parent
+        self.allow_external_paths = allow_external_paths
         try:
             self.lines = recipe_line_index(recipe_path)
         except OSError:
@@ -42,9 +45,13 @@ class _Ctx:
         return RecipeError(Problem(message, file=self.file, where=self.where(loc), expected=expected, found=found))
 
     def path(self, loc: tuple, value: str, what: str) -> Path:
-        p = Path(value)
-        if not p.is_absolute():
-            p = self.base_dir / p
+        """A file the recipe names (relative to the recipe), inside the folders a recipe may
+        read (:mod:`lightlab.io.paths`) unless the user allowed external paths."""
+        try:
+            p = resolve_recipe_file(self.base_dir, value, (scenes_root(),), self.allow_external_paths)
+        except ExternalPathError as e:
+            raise self.error(loc, f"{what} is outside the recipe's folder", expected=e.expected,
+                             found=f"{value} -> {e.resolved}") from None
         if not p.is_file():
             raise self.error(loc, f"{what} not found", expected="an existing file (relative to the recipe)",
                              found=str(p))
@@ -297,7 +304,8 @@ def _sensor(recipe: Recipe) -> T.SensorSettings:
                             glare_p=s.glare_p, vignetting=s.vignetting)
 
 
-def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None) -> T.DatasetPlan:
+def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None,
+               allow_external_paths: bool = False) -> T.DatasetPlan:
     """Resolve a validated recipe into a complete, deterministic plan.
 
     Layouts, lights and views of scene ``s`` of split ``p`` depend only on
@@ -306,7 +314,7 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     from lightlab.plan.placement import place_objects, stable_poses
     from lightlab.plan.views import sample_views
 
-    ctx = _Ctx(recipe_path)
+    ctx = _Ctx(recipe_path, allow_external_paths)
     lighting = _levels(ctx, recipe)
     if lighting is None:
         _check_absolute_strengths(ctx, recipe)
@@ -401,7 +409,10 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     )
 
 
-def plan_from_file(recipe_path: str | Path, overrides: dict | None = None) -> T.DatasetPlan:
-    """Load, validate and plan a recipe file (raises RecipeError, exit code 2)."""
+def plan_from_file(recipe_path: str | Path, overrides: dict | None = None,
+                   allow_external_paths: bool = False) -> T.DatasetPlan:
+    """Load, validate and plan a recipe file (raises RecipeError, exit code 2). Files the
+    recipe names (meshes, envmaps, patterns) must lie inside its folder or lightlab's
+    ``scenes/`` unless ``allow_external_paths``."""
     recipe, raw = load_recipe(recipe_path, overrides)
-    return build_plan(recipe, str(recipe_path), raw)
+    return build_plan(recipe, str(recipe_path), raw, allow_external_paths)

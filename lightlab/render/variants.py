@@ -6,8 +6,8 @@ child process that renders a 4x4 image. This module does not import Mitsuba at
 import time: the parent must not touch a JIT backend before the probe says it is
 safe.
 
-Probe results are cached per process and in ``~/.cache/lightlab/variant_probe.json``
-(or ``$LIGHTLAB_CACHE_DIR``), keyed by the Mitsuba version, ``DRJIT_LIBLLVM_PATH``,
+Probe results are cached per process and in ``probe/variant_probe.json`` of the user's private
+cache (``lightlab.io.cache``: ``$LIGHTLAB_CACHE``, else ``~/.cache/lightlab``), keyed by the Mitsuba version, ``DRJIT_LIBLLVM_PATH``,
 the libLLVM files present and the Python executable, so repeated CLI runs pay the
 probe once.
 """
@@ -30,6 +30,7 @@ from pathlib import Path
 
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import atomic_write_text
+from lightlab.io.cache import UnsafeCacheError, check_private_file, private_cache_dir
 
 log = logging.getLogger(__name__)
 
@@ -82,9 +83,9 @@ _process_cache: dict[str, ProbeResult] = {}
 _warned: set[str] = set()
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("LIGHTLAB_CACHE_DIR")
-    return Path(base) if base else Path.home() / ".cache" / "lightlab"
+def _probe_cache_file() -> Path:
+    """The probe cache in the user's private cache (raises ``UnsafeCacheError`` if unsafe)."""
+    return private_cache_dir("probe") / "variant_probe.json"
 
 
 def _mitsuba_version() -> str:
@@ -110,11 +111,15 @@ def probe_key(variant: str, env: dict[str, str] | None = None) -> str:
 
 
 def _read_file_cache() -> dict:
-    path = _cache_dir() / "variant_probe.json"
     try:
+        path = _probe_cache_file()
+        if not path.exists():
+            return {}
+        check_private_file(path)
         data = json.loads(path.read_text())
         return data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
+    except (OSError, ValueError, UnsafeCacheError) as exc:  # then probe again: a cache is only a shortcut
+        log.debug("variant probe cache not used: %s", exc)
         return {}
 
 
@@ -122,9 +127,8 @@ def _write_file_cache(key: str, result: ProbeResult) -> None:
     data = _read_file_cache()
     data[key] = {"ok": result.ok, "detail": result.detail}
     try:
-        _cache_dir().mkdir(parents=True, exist_ok=True)
-        atomic_write_text(_cache_dir() / "variant_probe.json", json.dumps(data, indent=1))
-    except OSError as exc:  # a read-only home must not break rendering
+        atomic_write_text(_probe_cache_file(), json.dumps(data, indent=1))
+    except (OSError, UnsafeCacheError) as exc:  # a read-only or unsafe cache must not break rendering
         log.debug("could not write variant probe cache: %s", exc)
 
 

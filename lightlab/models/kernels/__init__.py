@@ -1,10 +1,13 @@
 """Optional compiled CPU kernels for inference, built on first use with the system C compiler.
 
 Only SimAM has one (``simam.c``; why: see its header). The shared library is compiled once per
-source/compiler/CPU into ``$LIGHTLAB_CACHE/kernels`` (written under a temporary name, then
-renamed, so concurrent workers never load a half-written file) and loaded with ctypes. Where
-no compiler works, or ``LIGHTLAB_FUSED_SIMAM=0``, callers get ``None`` and use the eager
-PyTorch formula, which gives the same result to float rounding; one warning says so.
+source/compiler/CPU into the user's private cache (``lightlab.io.cache``: created 0700, refused
+when another user owns it or may write it), written under a temporary name and renamed, so
+concurrent workers never load a half-written file. Its SHA-256 is recorded beside it at build
+time and checked before every load; a library that does not match is rebuilt, never loaded.
+Where no compiler works, the cache is unsafe, or ``LIGHTLAB_FUSED_SIMAM=0``, callers get ``None``
+and use the eager PyTorch formula, which gives the same result to float rounding; one warning
+says so.
 """
 
 from __future__ import annotations
@@ -20,6 +23,9 @@ import warnings
 from pathlib import Path
 
 import torch
+
+from lightlab.io.atomic import atomic_write_text
+from lightlab.io.cache import UnsafeCacheError, check_private_file, private_cache_dir
 
 SOURCE = Path(__file__).with_name("simam.c")
 CFLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math", "-fopenmp-simd", "-shared", "-fPIC")
@@ -50,25 +56,44 @@ def _cpu_signature() -> str:
     return platform.processor() or platform.machine()
 
 
-def _build() -> ctypes.CDLL:
-    from lightlab.io.cache import cache_dir
+def _verified(library: Path, digest_path: Path) -> bool:
+    """True when ``library`` exists, is this user's private file and its SHA-256 equals the one
+    recorded when it was built (raises :class:`UnsafeCacheError` for a foreign or writable file)."""
+    if not library.exists() or not digest_path.exists():
+        return False
+    check_private_file(library)
+    check_private_file(digest_path)
+    return hashlib.sha256(library.read_bytes()).hexdigest() == digest_path.read_text().strip()
 
+
+def _compile(cc: str, out: Path, digest_path: Path) -> None:
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        r = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(tmp)], capture_output=True, text=True, timeout=120)
+        if r.returncode != 0:
+            raise RuntimeError(f"{Path(cc).name} failed: {(r.stderr or r.stdout).strip()[-300:]}")
+        os.chmod(tmp, 0o700)
+        # the digest first: a reader that finds the new library also finds its digest
+        atomic_write_text(digest_path, hashlib.sha256(tmp.read_bytes()).hexdigest() + "\n")
+        os.chmod(digest_path, 0o600)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _build() -> ctypes.CDLL:
     cc = _compiler()
     if cc is None:
         raise RuntimeError("no C compiler found (tried $CC, cc, gcc, clang)")
     src = SOURCE.read_bytes()
     key = hashlib.sha256(b"\0".join([src, cc.encode(), " ".join(CFLAGS).encode(), _cpu_signature().encode()]))
-    out = cache_dir("kernels") / f"simam-{key.hexdigest()[:16]}.so"
-    if not out.is_file():
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        try:
-            r = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(tmp)], capture_output=True, text=True, timeout=120)
-            if r.returncode != 0:
-                raise RuntimeError(f"{Path(cc).name} failed: {(r.stderr or r.stdout).strip()[-300:]}")
-            os.replace(tmp, out)
-        finally:
-            tmp.unlink(missing_ok=True)
+    folder = private_cache_dir("kernels")
+    out = folder / f"simam-{key.hexdigest()[:16]}.so"
+    digest_path = out.with_name(out.name + ".sha256")
+    if not _verified(out, digest_path):
+        _compile(cc, out, digest_path)
+        if not _verified(out, digest_path):
+            raise RuntimeError(f"{out} does not match the SHA-256 recorded when it was built; not loaded")
     lib = ctypes.CDLL(str(out))
     fn = lib.lightlab_simam_forward
     fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long, ctypes.c_long, ctypes.c_float,
@@ -83,7 +108,7 @@ def _library() -> ctypes.CDLL | None:
             if not _state["tried"]:
                 try:
                     _state["lib"] = _build()
-                except (OSError, RuntimeError, subprocess.SubprocessError) as e:
+                except (OSError, RuntimeError, subprocess.SubprocessError, UnsafeCacheError) as e:
                     _state["reason"] = str(e)
                     warnings.warn(f"SimAM: the fused CPU kernel is unavailable ({e}); using the eager PyTorch "
                                   "formula (same result, slower inference)", RuntimeWarning, stacklevel=3)
