@@ -7,6 +7,7 @@ without a traceback and the process exits with code 2.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import sys
@@ -14,6 +15,26 @@ import warnings
 
 from lightlab import __version__
 from lightlab.errors import USER_ERROR_EXIT_CODE, LightlabError
+
+# file-system failures the user can fix; they exit 2 with the file named, not a traceback
+_USER_FIXABLE_ERRNOS = {
+    errno.ENOSPC: "free disk space", errno.EDQUOT: "disk quota left", errno.EROFS: "a writable output folder",
+    errno.EACCES: "permission to read/write the path", errno.EPERM: "permission to read/write the path",
+    errno.ENOTDIR: "a folder where a folder is expected", errno.EISDIR: "a file where a file is expected",
+    errno.EEXIST: "a path that is not already a file", errno.ENAMETOOLONG: "a shorter path",
+}
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {value}")
+    return value
+
 
 # sub-commands contributed by the stage packages: module with register(subparsers)
 _PLUGIN_MODULES = ("lightlab.bop.cli", "lightlab.viz.cli", "lightlab.eval.cli", "lightlab.models.cli")
@@ -116,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     def common_overrides(p):
-        p.add_argument("--spp", type=int, help="samples per pixel (overrides render.spp)")
+        p.add_argument("--spp", type=positive_int, help="samples per pixel (overrides render.spp)")
         p.add_argument("--variant", help="Mitsuba variant: auto, llvm_ad_rgb, scalar_rgb, cuda_ad_rgb, ...")
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override any recipe value by its dotted path, e.g. camera.width=320 (repeatable)")
@@ -126,8 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recipe", help="recipe YAML")
     p.add_argument("--out", required=True, help="dataset root folder")
     common_overrides(p)
-    p.add_argument("--limit", type=int, help="render at most N scenes per split")
-    p.add_argument("--workers", type=int, default=1, help="parallel render processes on this machine")
+    p.add_argument("--limit", type=positive_int, help="render at most N scenes per split (N >= 1)")
+    p.add_argument("--workers", type=positive_int, default=1, help="parallel render processes on this machine")
     p.add_argument("--shard", help="render part i of n (e.g. 0/4); merge with `lightlab merge`")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset from a different recipe")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -193,6 +214,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.errno not in _USER_FIXABLE_ERRNOS:
+            raise
+        # every file is written under a temporary name and renamed, so what is on disk stays whole
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"lightlab {args.command}: error: {exc.strerror or exc}{where}\n"
+              f"    expected: {_USER_FIXABLE_ERRNOS[exc.errno]}; nothing half-written was left; "
+              "run the same command again to resume", file=sys.stderr)
+        return USER_ERROR_EXIT_CODE
 
 
 if __name__ == "__main__":

@@ -289,3 +289,83 @@ def test_truncated_state_file_is_a_located_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "state.json" in err and "not valid JSON" in err and "Traceback" not in err
     assert np.array_equal(sorted(p.name for p in out.iterdir()), [STATE_DIR])
+
+
+# ---------------------------------------------------------------------------- hostile recipes
+_BOMB = """name: bomb
+a: &a ["x", "x", "x", "x", "x", "x", "x", "x", "x", "x"]
+b: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a, *a]
+c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b, *b]
+d: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c, *c]
+e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d, *d]
+f: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e, *e]
+g: &g [*f, *f, *f, *f, *f, *f, *f, *f, *f, *f]
+h: &h [*g, *g, *g, *g, *g, *g, *g, *g, *g, *g]
+i: &i [*h, *h, *h, *h, *h, *h, *h, *h, *h, *h]
+"""
+
+
+def _check_fails(path: Path, capsys, *needles: str) -> str:
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and str(path) in err
+    for needle in needles:
+        assert needle in err, err
+    return err
+
+
+def test_alias_bomb_is_refused_before_it_expands(tmp_path, capsys):
+    path = tmp_path / "bomb.yaml"
+    path.write_text(_BOMB)
+    _check_fails(path, capsys, "too many nodes")
+    study = tmp_path / "study.yaml"
+    study.write_text(_BOMB)
+    assert main(["study", str(study), "--out", str(tmp_path / "out")]) == 2
+    assert "too many nodes" in capsys.readouterr().err
+
+
+def test_duplicate_key_is_refused_with_both_lines(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe())
+    path.write_text(path.read_text() + "seed: 4\n")
+    _check_fails(path, capsys, "key `seed` is given twice (lines 2 and")
+
+
+def test_non_utf8_recipe_names_the_line(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe())
+    path.write_bytes(path.read_bytes().replace(b"name: tiny", b"name: t\xffny"))
+    _check_fails(path, capsys, "not UTF-8", "line 1")
+
+
+@pytest.mark.parametrize("key, value", [("lighting.groups.ambient.yaw_deg", [0, float("inf")]),
+                                        ("lighting.groups.key.cct_k", float("nan")),
+                                        ("camera.views.distance_m", [0.4, float("nan")])])
+def test_non_finite_numbers_are_refused_where_they_are_typed(tmp_path, capsys, key, value):
+    path = write_recipe(tmp_path, tiny_recipe(**{key: value}))
+    _check_fails(path, capsys, key.rsplit(".", 1)[-1])
+
+
+def test_limit_must_be_positive(tmp_path, capsys):
+    recipe = write_recipe(tmp_path, tiny_recipe())
+    for bad in ("0", "-1"):
+        with pytest.raises(SystemExit) as stop:
+            main(["render", str(recipe), "--out", str(tmp_path / "o"), "--limit", bad])
+        assert stop.value.code == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_full_disk_is_exit_2_with_the_file_named(tmp_path, monkeypatch, capsys):
+    import errno
+
+    real_replace = os.replace
+
+    def full(src, dst):
+        if str(dst).endswith("state.json"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", full)
+    recipe = write_recipe(tmp_path, tiny_recipe())
+    assert main(["render", str(recipe), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "state.json" in err and "Traceback" not in err
+    assert not (tmp_path / "o" / STATE_DIR / "state.json").exists()

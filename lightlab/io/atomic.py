@@ -99,6 +99,11 @@ def file_sha256(path: str | os.PathLike) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+class JsonFileError(LightlabError, ValueError):
+    """A JSON file that cannot be read or parsed (a ``ValueError`` too, for callers that
+    report damaged files instead of stopping)."""
+
+
 def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
     """Read JSON (``.json`` or ``.json.gz``); optionally convert digit keys to int
     at the top level, as bop_toolkit's ``load_json(keys_to_int=True)`` does. A file that is
@@ -112,13 +117,13 @@ def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
             with open(path, encoding="utf-8") as fh:
                 content = json.load(fh)
     except json.JSONDecodeError as e:
-        raise LightlabError("not valid JSON (truncated or damaged?)", file=str(path),
+        raise JsonFileError("not valid JSON (truncated or damaged?)", file=str(path),
                             where=f"line {e.lineno} column {e.colno}", expected="a complete JSON file",
                             found=e.msg) from None
     except (UnicodeDecodeError, EOFError, OSError) as e:
-        if isinstance(e, FileNotFoundError):
-            raise
-        raise LightlabError("cannot read JSON file", file=str(path), expected="a readable UTF-8 JSON file",
+        if isinstance(e, OSError) and not isinstance(e, gzip.BadGzipFile):
+            raise  # missing or unreadable files keep their own (errno) meaning
+        raise JsonFileError("cannot read JSON file", file=str(path), expected="a readable UTF-8 JSON file",
                             found=f"{type(e).__name__}: {e}") from None
     if keys_to_int and isinstance(content, dict):
         content = {(int(k) if isinstance(k, str) and k.lstrip("-").isdigit() else k): v

@@ -21,18 +21,18 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from lightlab.errors import LightlabError, RecipeError
 from lightlab.io.paths import ExternalPathError, resolve_recipe_file
+from lightlab.recipe.load import problems_from_validation, read_recipe_text, recipe_line_index
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256, read_json
 
 DATASET_NAME = "lightlab"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 PositiveSteps = Annotated[int, Field(ge=1)]
@@ -130,20 +130,10 @@ class StudySpec(_Strict):
 def load_study(path: str | Path) -> StudySpec:
     """Parse and validate a study YAML; every problem names the file and its YAML path."""
     path = Path(path)
-    if not path.is_file():
-        raise RecipeError("study file not found", file=str(path), expected="a YAML file", found="no such file")
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise RecipeError("not valid YAML", file=str(path), expected="YAML", found=str(exc)) from exc
-    if not isinstance(raw, dict):
-        raise RecipeError("study must be a mapping", file=str(path), expected="a YAML mapping",
-                          found=type(raw).__name__)
+    raw, _ = read_recipe_text(path, "study")
     try:
         spec = StudySpec.model_validate(raw)
     except ValidationError as exc:
-        from lightlab.recipe.load import problems_from_validation, recipe_line_index
-
         raise RecipeError(problems_from_validation(exc, str(path), recipe_line_index(path), root=StudySpec)) from None
     base = path.parent
     ref = spec.dataset.recipe or spec.dataset.dir

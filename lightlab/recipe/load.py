@@ -31,12 +31,90 @@ def yaml_path(loc: tuple) -> str:
     return out or "(top level)"
 
 
-def _line_index(text: str) -> dict[tuple, int]:
-    """Map YAML paths to 1-based line numbers, from the composed node tree."""
+# Recipes are a few KB. These bounds stop a hostile file (a "billion laughs" alias bomb grew
+# the line index past 6 GB) before anything is expanded.
+MAX_RECIPE_BYTES = 1 << 20
+MAX_EXPANDED_NODES = 200_000
+
+
+def _expanded_size(root) -> int:
+    """Nodes the document has once every alias is expanded (memoised per node, so the cost is
+    the number of distinct nodes, not the expansion); stops counting past the limit."""
+    sizes: dict[int, int] = {}
+
+    def size(node) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        sizes[key] = 1  # a recursive alias counts once instead of looping
+        total = 1
+        if isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                total += size(k) + size(v)
+                if total > MAX_EXPANDED_NODES:
+                    break
+        elif isinstance(node, yaml.SequenceNode):
+            for v in node.value:
+                total += size(v)
+                if total > MAX_EXPANDED_NODES:
+                    break
+        sizes[key] = total
+        return total
+
+    return size(root)
+
+
+def _duplicate_key(root) -> tuple[str, int, int] | None:
+    """The first mapping key given twice (key, first line, second line), or None."""
+    seen_nodes: set[int] = set()
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if id(node) in seen_nodes:
+            continue
+        seen_nodes.add(id(node))
+        if isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            for k, v in node.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                    if k.value in first:
+                        return k.value, first[k.value], k.start_mark.line + 1
+                    first[k.value] = k.start_mark.line + 1
+                stack.extend((k, v))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend(node.value)
+    return None
+
+
+def compose_bounded(text: str, file: str):
+    """The YAML node tree of ``text``, refused (``RecipeError``) when it expands past
+    ``MAX_EXPANDED_NODES`` nodes or repeats a mapping key (YAML would silently keep the last)."""
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else None
+        raise RecipeError(f"not valid YAML: {getattr(exc, 'problem', exc)}", file=file, where=where) from None
+    if root is None:
+        return None
+    if _expanded_size(root) > MAX_EXPANDED_NODES:
+        raise RecipeError("the YAML expands to too many nodes (aliases referring to aliases?)", file=file,
+                          expected=f"at most {MAX_EXPANDED_NODES} nodes once aliases are expanded",
+                          found=f"more than {MAX_EXPANDED_NODES}")
+    dup = _duplicate_key(root)
+    if dup is not None:
+        key, line_a, line_b = dup
+        raise RecipeError(f"key `{key}` is given twice (lines {line_a} and {line_b})", file=file,
+                          where=f"line {line_b}", expected="each key once per mapping", found=f"`{key}` twice")
+    return root
+
+
+def _line_index(text: str, file: str = "<recipe>") -> dict[tuple, int]:
+    """Map YAML paths to 1-based line numbers, from the (bounded) composed node tree."""
     lines: dict[tuple, int] = {}
     try:
-        root = yaml.compose(text)
-    except yaml.YAMLError:
+        root = compose_bounded(text, file)
+    except RecipeError:
         return lines
 
     def walk(node, path):
@@ -54,6 +132,25 @@ def _line_index(text: str) -> dict[tuple, int]:
     if root is not None:
         walk(root, ())
     return lines
+
+
+def read_yaml_text(path: str | Path, what: str = "recipe") -> str:
+    """The text of a YAML file, refused (``RecipeError``) when missing, over
+    ``MAX_RECIPE_BYTES``, or not UTF-8 (the message gives the line of the bad byte)."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecipeError(f"{what} file not found", file=str(path), expected="a YAML file", found="no such file")
+    size = path.stat().st_size
+    if size > MAX_RECIPE_BYTES:
+        raise RecipeError(f"{what} file is too large", file=str(path),
+                          expected=f"at most {MAX_RECIPE_BYTES // 1024} KiB", found=f"{size} bytes")
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise RecipeError(f"{what} file is not UTF-8 text", file=str(path), where=f"line {line}",
+                          expected="UTF-8 encoded YAML", found=f"byte 0x{data[exc.start]:02x} at offset {exc.start}") from None
 
 
 def _unwrap(tp):
@@ -168,19 +265,14 @@ def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple,
     return problems[:12]
 
 
-def read_recipe_text(path: str | Path) -> tuple[dict, str]:
-    path = Path(path)
-    if not path.is_file():
-        raise RecipeError("recipe file not found", file=str(path), expected="a YAML file")
-    text = path.read_text(encoding="utf-8")
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else None
-        raise RecipeError(f"not valid YAML: {getattr(exc, 'problem', exc)}", file=str(path), where=where)
+def read_recipe_text(path: str | Path, what: str = "recipe") -> tuple[dict, str]:
+    """(mapping, text) of a recipe or study YAML, bounded and checked (see
+    :func:`read_yaml_text` and :func:`compose_bounded`); raises ``RecipeError``."""
+    text = read_yaml_text(path, what)
+    compose_bounded(text, str(path))
+    raw = yaml.safe_load(text)
     if not isinstance(raw, dict):
-        raise RecipeError("a recipe must be a YAML mapping (key: value) at the top level",
+        raise RecipeError(f"a {what} must be a YAML mapping (key: value) at the top level",
                           file=str(path), found=type(raw).__name__)
     return raw, text
 
@@ -195,7 +287,7 @@ def load_recipe(path: str | Path, overrides: dict | None = None) -> tuple[Recipe
     data = copy.deepcopy(raw)
     for dotted, value in (overrides or {}).items():
         _set_dotted(data, dotted, value)
-    lines = _line_index(text)
+    lines = _line_index(text, str(path))
     try:
         recipe = Recipe.model_validate(data)
     except ValidationError as err:
@@ -215,4 +307,4 @@ def _set_dotted(data: dict, dotted: str, value) -> None:
 
 def recipe_line_index(path: str | Path) -> dict[tuple, int]:
     """Line numbers for YAML paths of a recipe file (for later, semantic errors)."""
-    return _line_index(Path(path).read_text(encoding="utf-8"))
+    return _line_index(read_yaml_text(path), str(path))

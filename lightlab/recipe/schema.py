@@ -25,7 +25,8 @@ def _as_range(v: Any) -> Any:
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: `.inf` or NaN in any number (yaw_deg: [0, .inf]) is refused where it is typed
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 RangeT = Annotated[tuple[float, float], Field(description="a number, or [min, max]")]
