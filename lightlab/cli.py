@@ -81,19 +81,22 @@ def cmd_merge(args) -> int:
     from lightlab.render.variants import resolve_variant
 
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
-    root = merge_datasets(args.sources, args.out, plan, resolve_variant(plan.render.variant).variant)
+    root = merge_datasets(args.sources, args.out, plan, resolve_variant(plan.render.variant, recipe_file=plan.recipe_path).variant)
     print(f"merged {len(args.sources)} shard folders into {root}")
     return 0
 
 
 def cmd_check(args) -> int:
     from lightlab.plan.build import plan_from_file
+    from lightlab.render.variants import resolve_variant
 
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     n_img = sum(len(s.views) for s in plan.scenes)
     levels = len(plan.lighting.levels) if plan.lighting else 1
+    choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
     print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels, "
-          f"{len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp")
+          f"{len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp, "
+          f"variant {choice.variant} ({choice.reason})")
     return 0
 
 

@@ -369,3 +369,54 @@ def test_full_disk_is_exit_2_with_the_file_named(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "No space left on device" in err and "state.json" in err and "Traceback" not in err
     assert not (tmp_path / "o" / STATE_DIR / "state.json").exists()
+
+
+def _envmap_recipe(tmp_path: Path, pixels: np.ndarray | None, raw: bytes | None = None) -> Path:
+    from lightlab.io.atomic import write_exr_float32
+
+    exr = tmp_path / "map.exr"
+    if raw is not None:
+        exr.write_bytes(raw)
+    else:
+        write_exr_float32(exr, pixels)
+    return write_recipe(tmp_path, tiny_recipe(**{"lighting.groups.ambient": {"type": "envmap", "file": "map.exr"}}))
+
+
+@pytest.mark.parametrize("case, needle", [("nan", "NaN or infinite"), ("negative", "negative radiance"),
+                                          ("black", "all pixels are zero"), ("garbage", "cannot be read"),
+                                          ("empty", "cannot be read")])
+def test_damaged_envmap_fails_while_planning(tmp_path, capsys, case, needle):
+    good = np.full((8, 16, 3), 2.0, np.float32)
+    pixels = {"nan": np.where(np.arange(16) == 3, np.nan, good[..., 0])[..., None].repeat(3, 2).astype(np.float32),
+              "negative": good * -1, "black": good * 0}.get(case)
+    raw = {"garbage": b"not an exr" * 50, "empty": b""}.get(case)
+    path = _envmap_recipe(tmp_path, pixels, raw)
+    out = tmp_path / "o"
+    assert main(["render", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "lighting.groups.ambient.lights[0].file (line" in err and needle in err, err
+    assert not out.exists()
+
+
+def test_depth_scale_that_clips_every_object_pixel_is_refused(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe(**{"output.depth_scale": 0.001}))
+    _check_fails(path, capsys, "output.depth_scale (line", "depth_scale >= ")
+
+
+def test_errors_in_command_line_overrides_point_at_the_command_line(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe())
+    assert main(["check", str(path), "--set", "camera.fov_dg=40"]) == 2
+    assert "camera.fov_dg (set on the command line): unknown key `fov_dg`; did you mean `fov_deg`?" in \
+        capsys.readouterr().err
+    assert main(["check", str(path), "--set", "render.variant=llvm_rgb"]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "render.variant" in err and "unknown Mitsuba variant" in err
+
+
+def test_empty_split_and_bad_view_ranges_are_located(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe(**{"splits.test.scenes": 0}))
+    _check_fails(path, capsys, "splits.test.scenes (line")
+    path = write_recipe(tmp_path, tiny_recipe(**{"camera.views.distance_m": [-0.5, 0.4]}))
+    _check_fails(path, capsys, "camera.views.distance_m (line", "min > 0")
+    path = write_recipe(tmp_path, tiny_recipe(**{"lighting.groups.key.distance_m": -1}))
+    _check_fails(path, capsys, "lighting.groups.key.distance_m (line", "lengths must be > 0 m")

@@ -47,7 +47,7 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     w, h = vs[0].width, vs[0].height
     plan = dataclasses.replace(plan, width=w, height=h, K=vs[0].K, scenes=(scene,),
                                probe=dataclasses.replace(plan.probe, spp=min(plan.probe.spp, 256)))
-    choice = resolve_variant(plan.render.variant)
+    choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
     set_variant(choice.variant)
     renderer = SceneRenderer(scene, plan.render, choice.variant, w, h)
     fixed = fixed_exposure(plan.exposure, plan.lighting) if plan.exposure.mode == "fixed" else None

@@ -312,7 +312,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
 
     root = Path(out_dir)
     t_start = time.perf_counter()
-    choice = resolve_variant(plan.render.variant)
+    choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
     variant = choice.variant
     _prepare_root(plan, root, overwrite)
     _write_root_files(plan, root)

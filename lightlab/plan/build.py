@@ -7,8 +7,10 @@ inconsistent lighting. Each error names the recipe file and the YAML path.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import difflib
+import functools
 import warnings
 from pathlib import Path
 
@@ -16,6 +18,7 @@ import numpy as np
 
 from lightlab.assets.envmaps import scenes_root
 from lightlab.errors import LightlabError, Problem, RecipeError
+from lightlab.io.atomic import read_exr
 from lightlab.io.paths import ExternalPathError, resolve_recipe_file
 from lightlab.plan import types as T
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
@@ -26,8 +29,9 @@ from lightlab.recipe.schema import ROLES, LightConfig, Recipe
 class _Ctx:
     """Carries the recipe file and its line index so errors can be located."""
 
-    def __init__(self, recipe_path: str, allow_external_paths: bool = False):
+    def __init__(self, recipe_path: str, allow_external_paths: bool = False, overridden: tuple[tuple, ...] = ()):
         self.file = recipe_path
+        self.overridden = overridden  # YAML paths set on the command line (--set, --spp, ...)
         self.base_dir = Path(recipe_path).resolve().parent
         self.allow_external_paths = allow_external_paths
         try:
@@ -36,13 +40,30 @@ class _Ctx:
             self.lines = {}
 
     def where(self, loc: tuple) -> str:
-        for cut in range(len(loc), -1, -1):
+        """``loc`` as a YAML path with the line of it (or of its nearest parent in the file);
+        a key only the defaults give, or one set on the command line, says so."""
+        if any(loc[:len(o)] == o for o in self.overridden):
+            return f"{yaml_path(loc)} (set on the command line)"
+        for cut in range(len(loc), 0, -1):
             if loc[:cut] in self.lines:
                 return f"{yaml_path(loc)} (line {self.lines[loc[:cut]]})"
-        return yaml_path(loc)
+        return f"{yaml_path(loc)} (not in the file: the default)" if loc else yaml_path(loc)
 
     def error(self, loc: tuple, message: str, expected: str | None = None, found: str | None = None):
         return RecipeError(Problem(message, file=self.file, where=self.where(loc), expected=expected, found=found))
+
+    @contextlib.contextmanager
+    def located(self, loc: tuple, key_is_field: bool = False):
+        """Give unlocated ``LightlabError`` s raised inside the block this recipe file and the
+        YAML path ``loc`` (plus the field the problem names, with ``key_is_field``)."""
+        try:
+            yield
+        except LightlabError as exc:
+            for p in exc.problems:
+                if p.file is None:
+                    sub = (p.where,) if key_is_field and p.where else ()
+                    p.file, p.where = self.file, self.where(loc + sub)
+            raise RecipeError(exc.problems) from None
 
     def path(self, loc: tuple, value: str, what: str) -> Path:
         """A file the recipe names (relative to the recipe), inside the folders a recipe may
@@ -175,7 +196,31 @@ def _resolve_envmap(ctx: _Ctx, loc: tuple, light: LightConfig) -> tuple[str, str
     if path.suffix.lower() != ".exr":
         raise ctx.error(loc + ("file",), "envmaps must be OpenEXR files (linear float radiance)",
                         expected="a .exr file", found=path.name)
+    problem = _envmap_problem(str(path), path.stat().st_mtime_ns, path.stat().st_size)
+    if problem:
+        raise ctx.error(loc + ("file",), "envmap file cannot be used", found=f"{path}: {problem}",
+                        expected="a readable OpenEXR lat-long map with finite, non-negative RGB radiance")
     return str(path), f"file:{path.name}"
+
+
+@functools.lru_cache(maxsize=16)
+def _envmap_problem(path: str, mtime_ns: int, size: int) -> str | None:
+    """Why a user envmap cannot be rendered (None when it can): checked while planning, so a
+    damaged map fails before any file is written (cached per file version)."""
+    try:
+        rgb = read_exr(path)
+    except Exception as exc:  # noqa: BLE001 - OpenEXR raises several types on damaged files
+        return f"cannot be read ({type(exc).__name__}: {str(exc)[:200]})"
+    if rgb.ndim != 3 or rgb.shape[0] < 2 or rgb.shape[1] < 2:
+        return f"image of shape {rgb.shape} is not a lat-long RGB map (at least 2x2)"
+    finite = np.isfinite(rgb)
+    if not finite.all():
+        return f"{int((~finite).sum())} NaN or infinite values"
+    if (rgb < 0).any():
+        return f"{int((rgb < 0).sum())} negative radiance values (min {float(rgb.min()):.3g})"
+    if not (rgb > 0).any():
+        return "all pixels are zero (an envmap that emits nothing cannot be scaled to a light level)"
+    return None
 
 
 def _resolve_pattern(ctx: _Ctx, loc: tuple, light: LightConfig) -> str | None:
@@ -304,8 +349,37 @@ def _sensor(recipe: Recipe) -> T.SensorSettings:
                             glare_p=s.glare_p, vignetting=s.vignetting)
 
 
+DEPTH_PNG_MAX = 65535  # uint16
+
+
+def _check_depth_range(ctx: _Ctx, recipe: Recipe, scenes: list) -> None:
+    """Refuse an ``output.depth_scale`` at which the annotated objects' depth (bounding-box
+    corners, every view) would not fit the uint16 depth PNG: every such pixel would be
+    clipped to 65535 and the dataset's depth would be useless."""
+    worst_mm = 0.0
+    for scene in scenes:
+        corners = []
+        for inst in scene.instances:
+            if inst.annotated:
+                v = inst.model.merged_vertices_m()
+                lo, hi = v.min(0), v.max(0)
+                box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+                corners.append(box @ inst.R_m2w.T + inst.t_m2w_m)
+        if not corners:
+            continue
+        pts = np.concatenate(corners)
+        for view in scene.views:
+            worst_mm = max(worst_mm, float((pts @ view.R_w2c.T + view.t_w2c_m)[:, 2].max()) * 1000.0)
+    limit_mm = DEPTH_PNG_MAX * recipe.output.depth_scale
+    if worst_mm > limit_mm:
+        raise ctx.error(("output", "depth_scale"), "depth PNGs cannot hold the objects' depth at this depth_scale",
+                        expected=f"depth_scale >= {worst_mm / DEPTH_PNG_MAX:.4g} mm per unit (objects reach "
+                                 f"{worst_mm:.0f} mm; 65535 x depth_scale must exceed that)",
+                        found=f"{recipe.output.depth_scale:g} (max {limit_mm:.0f} mm)")
+
+
 def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None,
-               allow_external_paths: bool = False) -> T.DatasetPlan:
+               allow_external_paths: bool = False, overridden: tuple[tuple, ...] = ()) -> T.DatasetPlan:
     """Resolve a validated recipe into a complete, deterministic plan.
 
     Layouts, lights and views of scene ``s`` of split ``p`` depend only on
@@ -314,7 +388,7 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     from lightlab.plan.placement import place_objects, stable_poses
     from lightlab.plan.views import sample_views
 
-    ctx = _Ctx(recipe_path, allow_external_paths)
+    ctx = _Ctx(recipe_path, allow_external_paths, overridden)
     lighting = _levels(ctx, recipe)
     if lighting is None:
         _check_absolute_strengths(ctx, recipe)
@@ -361,13 +435,9 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
         for scene_id in range(split_cfg.scenes):
             rng = unit_rng(recipe.seed, split, scene_id)
             objs = [(m.merged_vertices_m(), m.merged_mesh_mm()[1], poses_of(m)) for m, _ in placed_types]
-            try:
+            with ctx.located(("scene", "placement_area_m")):
                 placements = place_objects(objs, tuple(recipe.scene.placement_area_m), rng,
                                            min_gap_m=recipe.scene.min_gap_m)
-            except LightlabError as exc:
-                for p in exc.problems:
-                    p.file, p.where = ctx.file, p.where or ctx.where(("scene", "placement_area_m"))
-                raise
             instances, gt = [], 0
             for (model, annotated), (R, t) in zip(placed_types, placements):
                 instances.append(T.Instance(model=model, R_m2w=np.asarray(R, float), t_m2w_m=np.asarray(t, float),
@@ -382,9 +452,10 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
             target = np.mean(centres, axis=0)
             lights = _lights_for_scene(ctx, recipe, target, rng, absolute, resolved_files)
             vc = recipe.camera.views
-            sampled = sample_views(split_cfg.images_per_scene, target, rng, distance_m=vc.distance_m,
-                                   elevation_deg=vc.elevation_deg, azimuth_deg=vc.azimuth_deg,
-                                   roll_deg=vc.roll_deg, look_at_jitter_m=vc.look_at_jitter_m)
+            with ctx.located(("camera", "views"), key_is_field=True):
+                sampled = sample_views(split_cfg.images_per_scene, target, rng, distance_m=vc.distance_m,
+                                       elevation_deg=vc.elevation_deg, azimuth_deg=vc.azimuth_deg,
+                                       roll_deg=vc.roll_deg, look_at_jitter_m=vc.look_at_jitter_m)
             views = []
             for im_id, item in enumerate(sampled):
                 R_w2c, t_w2c = item[0], item[1]
@@ -394,6 +465,7 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
             scenes.append(T.SceneSpec(split=split, scene_id=scene_id, instances=tuple(instances), support=table,
                                       lights=lights, views=tuple(views), probe_position_m=target))
 
+    _check_depth_range(ctx, recipe, scenes)
     r = recipe.render
     return T.DatasetPlan(
         name=recipe.name, seed=recipe.seed, recipe_path=str(recipe_path),
@@ -415,4 +487,5 @@ def plan_from_file(recipe_path: str | Path, overrides: dict | None = None,
     recipe names (meshes, envmaps, patterns) must lie inside its folder or lightlab's
     ``scenes/`` unless ``allow_external_paths``."""
     recipe, raw = load_recipe(recipe_path, overrides)
-    return build_plan(recipe, str(recipe_path), raw, allow_external_paths)
+    overridden = tuple(tuple(k.split(".")) for k in (overrides or {}))
+    return build_plan(recipe, str(recipe_path), raw, allow_external_paths, overridden)

@@ -222,7 +222,8 @@ def _user_loc(loc: tuple, shorthand: set[str]) -> tuple:
 
 
 def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple, int],
-                             raw: dict | None = None, root: type[BaseModel] = Recipe) -> list[Problem]:
+                             raw: dict | None = None, root: type[BaseModel] = Recipe,
+                             overridden: tuple[tuple, ...] = ()) -> list[Problem]:
     """Turn pydantic errors of ``root`` (the recipe schema, or another YAML schema such as a
     study's) into located :class:`Problem` s (deduplicated), with "did you mean" for keys."""
     problems: list[Problem] = []
@@ -255,7 +256,8 @@ def problems_from_validation(err: ValidationError, file: str, lines: dict[tuple,
             if loc[:cut] in lines:
                 line = lines[loc[:cut]]
                 break
-        where = yaml_path(loc) + (f" (line {line})" if line else "")
+        from_cli = any(loc[:len(o)] == o or o[:len(loc)] == loc for o in overridden)
+        where = yaml_path(loc) + (" (set on the command line)" if from_cli else f" (line {line})" if line else "")
         sig = (where, message)
         if sig in seen:
             continue
@@ -291,7 +293,8 @@ def load_recipe(path: str | Path, overrides: dict | None = None) -> tuple[Recipe
     try:
         recipe = Recipe.model_validate(data)
     except ValidationError as err:
-        raise RecipeError(problems_from_validation(err, str(path), lines, data)) from None
+        overridden = tuple(tuple(k.split(".")) for k in (overrides or {}))
+        raise RecipeError(problems_from_validation(err, str(path), lines, data, overridden=overridden)) from None
     return recipe, raw
 
 

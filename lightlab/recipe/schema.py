@@ -62,7 +62,7 @@ MaterialRef = Union[str, dict]
 class SplitConfig(_Strict):
     """How many scenes and images a split holds."""
 
-    scenes: int = Field(ge=0, le=100000, description="number of scenes (BOP scene folders)")
+    scenes: int = Field(ge=1, le=100000, description="number of scenes (BOP scene folders)")
     images_per_scene: int = Field(ge=1, le=10000, description="camera views per scene")
 
 
@@ -232,6 +232,20 @@ class LightConfig(_WithRanges):
     @classmethod
     def _cct(cls, v):
         return tuple(v) if isinstance(v, list) else _as_range(v)
+
+    @field_validator("distance_m", "size_m")
+    @classmethod
+    def _positive_lengths(cls, v):
+        if v[0] <= 0:
+            raise ValueError(f"lengths must be > 0 m, found [{v[0]}, {v[1]}]")
+        return v
+
+    @field_validator("color_rgb")
+    @classmethod
+    def _colour(cls, v):
+        if v is not None and (min(v) < 0 or max(v) <= 0):
+            raise ValueError(f"color_rgb must be non-negative with one channel > 0, found {list(v)}")
+        return v
 
     @model_validator(mode="after")
     def _type_fields(self):

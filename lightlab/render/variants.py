@@ -194,14 +194,24 @@ def _fix_for(variant: str) -> str:
 
 
 def resolve_variant(requested: str = "auto", *, env: dict[str, str] | None = None,
-                    use_cache: bool = True) -> VariantChoice:
+                    use_cache: bool = True, recipe_file: str | None = None) -> VariantChoice:
     """Resolve ``requested`` ("auto" or a Mitsuba variant name) to a working variant.
 
     "auto" tries ``cuda_ad_rgb`` (only if an NVIDIA GPU is visible), then
     ``llvm_ad_rgb``, each probed in a child process, then falls back to
     ``scalar_rgb`` with one warning per process naming the cause, the fix and the
-    fallback. An explicit JIT variant that fails its probe raises LightlabError.
+    fallback. An explicit JIT variant that fails its probe raises LightlabError, located
+    in ``recipe_file`` at ``render.variant`` when given.
     """
+    try:
+        return _resolve_variant(requested, env, use_cache)
+    except LightlabError as exc:
+        for p in exc.problems:
+            p.file = p.file or recipe_file
+        raise
+
+
+def _resolve_variant(requested: str, env: dict[str, str] | None, use_cache: bool) -> VariantChoice:
     known = set(known_variants())
     if not known:
         raise LightlabError("Mitsuba 3 is not installed (no variant modules found)",
