@@ -180,6 +180,44 @@ def test_kill_and_resume_gives_identical_dataset(tiny, tmp_path):
     assert not list(target.rglob("*.lightlab-tmp"))
 
 
+def test_resume_renders_a_damaged_finished_scene_again(tiny, tmp_path, capsys):
+    """A finished scene whose files changed since (a truncated PNG, a removed mask) is not
+    "already done": its done marker records sizes and hashes, so it is rendered again."""
+    import shutil
+
+    recipe, out = tiny
+    copy = tmp_path / "damaged"
+    shutil.copytree(out, copy)
+    png = sorted(copy.glob("test_L1/000000/rgb/*.png"))[0]
+    png.write_bytes(png.read_bytes()[:100])
+    sorted(copy.glob("test_L3/000001/mask/*.png"))[0].unlink()
+    _render(recipe, copy)
+    err = capsys.readouterr().err
+    assert "test/000000" in err and "test/000001" in err and "rendering it again" in err
+    a, b = _tree_files(out), _tree_files(copy)
+    assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
+    _render(recipe, copy)  # now intact: nothing is rendered again
+    assert "rendering it again" not in capsys.readouterr().err
+
+
+def test_validate_full_finds_damaged_images_and_manifest_changes(tiny, tmp_path):
+    import shutil
+
+    from lightlab.bop.validate import validate_dataset
+
+    _, out = tiny
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    assert validate_dataset(copy, full=True) == []
+    png = sorted(copy.glob("test_L5/000001/rgb/*.png"))[0]
+    png.write_bytes(png.read_bytes()[:200])
+    (copy / "camera.json").write_text((copy / "camera.json").read_text().replace("}", ' }'))
+    messages = [p.format() for p in validate_dataset(copy, full=True)]
+    assert any("does not decode" in m and png.name in m for m in messages), messages
+    assert any("differs from the SHA-256 in the manifest" in m and "camera.json" in m for m in messages)
+    assert any("differs from the SHA-256 in the manifest" in m and png.name in m for m in messages)
+
+
 def test_rerun_with_other_recipe_refuses(tiny, tmp_path, capsys):
     from lightlab.cli import main
 

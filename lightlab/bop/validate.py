@@ -19,7 +19,7 @@ import numpy as np
 
 from lightlab.bop.gt_info import NO_BOX, bbox_from_mask, image_targets
 from lightlab.errors import DatasetError, Problem
-from lightlab.io.atomic import read_json
+from lightlab.io.atomic import file_sha256, read_json
 
 ROT_TOL = 1e-6
 DIAM_TOL_MM = 0.01
@@ -712,4 +712,40 @@ def validate_dataset(root: str | Path, *, full: bool = False, max_images_per_sce
     for group in groups:
         _check_levels(ctx, group)
     _check_targets(ctx, scenes_by_split)
+    if full:
+        for split in splits:
+            _check_images_decode(ctx, split)
+        _check_manifest(ctx)
     return ctx.problems
+
+
+def _check_images_decode(ctx: _Ctx, split: Path) -> None:
+    """Every PNG/JPEG of the split decodes completely (a truncated or garbage image file
+    passes the name checks, and the pixel checks only sample levels that hold geometry)."""
+    for p in sorted(split.rglob("*")):
+        if p.suffix.lower() in (".png", ".jpg", ".jpeg") and p.is_file() and _read_png_checked(p)[0] is None:
+            ctx.add("image file does not decode (truncated or damaged)", p, expected="a complete image file")
+
+
+def _check_manifest(ctx: _Ctx) -> None:
+    """Files listed in ``lightlab_info.json``'s ``manifest_sha256`` exist with those hashes."""
+    info_path = ctx.root / "lightlab_info.json"
+    if not info_path.is_file():
+        return
+    info = ctx.json(info_path, required=False)
+    manifest = info.get("manifest_sha256") if isinstance(info, dict) else None
+    if not isinstance(manifest, dict):
+        return
+    missing, changed = [], []
+    for rel, digest in sorted(manifest.items()):
+        p = ctx.root / rel
+        if not p.is_file():
+            missing.append(rel)
+        elif file_sha256(p) != digest:
+            changed.append(rel)
+    if missing:
+        ctx.add(f"{len(missing)} files of the manifest are missing", info_path, "manifest_sha256",
+                expected="every file lightlab wrote", found=", ".join(missing[:5]))
+    for rel in changed:
+        ctx.add("file differs from the SHA-256 in the manifest (changed since it was written)", ctx.root / rel,
+                expected=f"sha256 {manifest[rel][:16]}...", found="other content")

@@ -22,6 +22,7 @@ import multiprocessing as mp
 import os
 import platform
 import shutil
+import sys
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
@@ -265,13 +266,66 @@ def _worker_run(index: int, root: str):
     scene = plan.scenes[index]
     q = _WORKER["queue"]
     res = render_unit(plan, scene, Path(root), _WORKER["variant"], on_image=lambda n: q.put(n))
-    _write_marker(Path(root), scene, res)
+    _write_marker(plan, Path(root), scene, res)
     return asdict(res)
 
 
-def _write_marker(root: Path, scene: T.SceneSpec, res) -> None:
+def _unit_files(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> dict[str, tuple[int, str]]:
+    """Every file the unit wrote (all its level splits): relative path -> (bytes, SHA-256)."""
+    files = {}
+    for split_dir in plan.split_names(scene.split):
+        folder = root / split_dir / f"{scene.scene_id:06d}"
+        for p in sorted(folder.rglob("*")):
+            if p.is_file() and not p.name.endswith(TMP_SUFFIX):
+                files[p.relative_to(root).as_posix()] = (p.stat().st_size, file_sha256(p))
+    return files
+
+
+def _write_marker(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec, res) -> None:
+    """The unit's done marker, written last: its files with sizes and hashes, so a resume can
+    tell a finished unit from one whose files were damaged or removed since."""
+    files = {k: {"bytes": n, "sha256": h} for k, (n, h) in _unit_files(plan, root, scene).items()}
     atomic_write_json(_marker(root, scene), {"unit": scene.unit_id, "images": res.n_images,
-                                             "timings_s": res.timings_s}, pretty=True)
+                                             "timings_s": res.timings_s, "files": files}, pretty=True)
+
+
+def unit_is_intact(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> bool:
+    """True when the unit's marker exists and its files are exactly the ones it records
+    (same names, sizes and SHA-256). Anything else means: render the unit again."""
+    marker = _marker(root, scene)
+    if not marker.exists():
+        return False
+    try:
+        recorded = read_json(marker).get("files")
+    except (ValueError, AttributeError):
+        return False
+    if not isinstance(recorded, dict):
+        return False
+    folders = [root / d / f"{scene.scene_id:06d}" for d in plan.split_names(scene.split)]
+    on_disk = {p.relative_to(root).as_posix() for f in folders for p in f.rglob("*")
+               if p.is_file() and not p.name.endswith(TMP_SUFFIX)}
+    if on_disk != set(recorded):
+        return False
+    for rel, rec in recorded.items():
+        p = root / rel
+        if not isinstance(rec, dict) or p.stat().st_size != rec.get("bytes") or file_sha256(p) != rec.get("sha256"):
+            return False
+    return True
+
+
+def _units_to_render(plan: T.DatasetPlan, root: Path, units: list[T.SceneSpec], log=None) -> list[T.SceneSpec]:
+    """The units of ``units`` that are not finished and intact; a damaged one loses its
+    marker (and is named) so that it is rendered again from scratch."""
+    todo = []
+    for scene in units:
+        marker = _marker(root, scene)
+        if marker.exists() and not unit_is_intact(plan, root, scene):
+            marker.unlink()
+            if log:
+                log(f"{scene.unit_id}: its files changed since it finished (damaged or removed); rendering it again")
+        if not marker.exists():
+            todo.append(scene)
+    return todo
 
 
 def _drain(queue, reporter) -> None:
@@ -319,7 +373,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
 
     all_units = select_units(plan, None, limit)
     mine = select_units(plan, shard, limit)
-    todo = [s for s in mine if not _marker(root, s).exists()]
+    todo = _units_to_render(plan, root, mine, log=lambda m: print(f"lightlab: {m}", file=sys.stderr))
     skipped = len(mine) - len(todo)
     n_levels = len(plan.lighting.levels) if plan.lighting else 1
     total_images = sum(len(s.views) for s in todo) * n_levels
@@ -334,7 +388,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
             from lightlab.pipeline.unit import render_unit
             for scene in todo:
                 res = render_unit(plan, scene, root, variant, on_image=reporter.advance)
-                _write_marker(root, scene, res)
+                _write_marker(plan, root, scene, res)
                 results.append(asdict(res))
         else:
             # spawn, never fork: forking a process that runs drjit's thread pool can deadlock
