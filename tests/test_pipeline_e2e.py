@@ -218,6 +218,23 @@ def test_validate_full_finds_damaged_images_and_manifest_changes(tiny, tmp_path)
     assert any("differs from the SHA-256 in the manifest" in m and png.name in m for m in messages)
 
 
+def test_two_runs_into_one_folder_split_the_work(tiny, tmp_path):
+    """Started together, two renders of one recipe into one folder lock scenes, so no scene
+    is rendered twice, and the dataset is the same as one plain run's."""
+    recipe, out = tiny
+    target = tmp_path / "shared"
+    cmd = [sys.executable, "-m", "lightlab", "render", str(recipe), "--out", str(target), "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for _ in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err.decode()[-2000:]
+    runs = read_json(target / "lightlab_run.json")["runs"]
+    assert len(runs) == 2 and sum(r["rendered_units"] for r in runs) == 2
+    a, b = _tree_files(out), _tree_files(target)
+    assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
+
+
 def test_rerun_with_other_recipe_refuses(tiny, tmp_path, capsys):
     from lightlab.cli import main
 

@@ -203,10 +203,31 @@ def read_exr(path: str | os.PathLike) -> np.ndarray:
         return np.stack(parts, axis=-1)
 
 
+def _writer_alive(tmp: Path) -> bool:
+    """Whether the process named in a temporary file's name (``.NAME.PID-TID.lightlab-tmp``)
+    still runs on this machine: a concurrent run's file in flight must not be swept."""
+    try:
+        pid = int(tmp.name[: -len(TMP_SUFFIX)].rsplit(".", 1)[1].split("-", 1)[0])
+    except (IndexError, ValueError):
+        return False
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def sweep_temp_files(root: str | os.PathLike) -> int:
-    """Delete leftover temporary files under ``root`` (from a killed run)."""
+    """Delete leftover temporary files under ``root`` from killed runs (not those of a
+    process that is still writing them)."""
     n = 0
     for p in Path(root).rglob(f"*{TMP_SUFFIX}"):
+        if _writer_alive(p):
+            continue
         try:
             p.unlink()
             n += 1

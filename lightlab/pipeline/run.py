@@ -16,6 +16,8 @@ folders, so bop_toolkit's scene discovery is unaffected):
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
 import multiprocessing as mp
@@ -188,7 +190,8 @@ def _manifest(root: Path) -> dict:
     files = {}
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root).as_posix()
-        if p.is_file() and not rel.startswith(STATE_DIR) and rel not in ("lightlab_info.json", "lightlab_run.json"):
+        if (p.is_file() and not rel.startswith(STATE_DIR) and rel not in ("lightlab_info.json", "lightlab_run.json")
+                and not p.name.endswith(TMP_SUFFIX)):
             files[rel] = file_sha256(p)
     return files
 
@@ -259,15 +262,48 @@ def _worker_init(plan_bytes: bytes, variant: str, threads: int, queue) -> None:
     set_thread_count(threads)
 
 
-def _worker_run(index: int, root: str):
+@contextlib.contextmanager
+def _file_lock(path: Path, wait: bool):
+    """An advisory ``flock`` on ``path``: yields True when held, False at once when another
+    process holds it and ``wait`` is False. Released when the process dies."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def unit_lock(root: Path, scene: T.SceneSpec, wait: bool):
+    """The lock of one unit, so two runs into one folder split the work instead of both
+    rendering every scene (see :func:`_file_lock`)."""
+    return _file_lock(root / STATE_DIR / "locks" / f"{scene.split}_{scene.scene_id:06d}.lock", wait)
+
+
+def render_unit_once(plan: T.DatasetPlan, scene: T.SceneSpec, root: Path, variant: str, on_image,
+                     wait: bool = False) -> dict | None:
+    """Render one unit under its lock and write its marker. Returns the unit's result, or
+    None when another run holds the unit (``wait=False``) or finished it meanwhile."""
     from lightlab.pipeline.unit import render_unit
 
+    with unit_lock(root, scene, wait) as held:
+        if not held or _marker(root, scene).exists():
+            return None
+        res = render_unit(plan, scene, root, variant, on_image=on_image)
+        _write_marker(plan, root, scene, res)
+        return asdict(res)
+
+
+def _worker_run(index: int, root: str, wait: bool):
     plan = _WORKER["plan"]
-    scene = plan.scenes[index]
     q = _WORKER["queue"]
-    res = render_unit(plan, scene, Path(root), _WORKER["variant"], on_image=lambda n: q.put(n))
-    _write_marker(plan, Path(root), scene, res)
-    return asdict(res)
+    res = render_unit_once(plan, plan.scenes[index], Path(root), _WORKER["variant"], lambda n: q.put(n), wait)
+    return res if res is not None else {"deferred_index": index}
 
 
 def _unit_files(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> dict[str, tuple[int, str]]:
@@ -356,6 +392,50 @@ class RunSummary:
     depth_clipped_px: int
 
 
+def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneSpec], workers: int, reporter,
+                  results: list, index_of: dict, wait: bool) -> list[T.SceneSpec]:
+    """Render ``units`` (in this process or a spawn pool), appending results; returns the
+    units another run held (only with ``wait=False``)."""
+    import pickle
+
+    from lightlab.render.variants import set_variant
+
+    deferred = []
+    if workers <= 1 or len(units) <= 1:
+        set_variant(variant)
+        for scene in units:
+            res = render_unit_once(plan, scene, root, variant, reporter.advance, wait)
+            if res is not None:
+                results.append(res)
+            elif not _marker(root, scene).exists():
+                deferred.append(scene)
+        return deferred
+    # spawn, never fork: forking a process that runs drjit's thread pool can deadlock
+    ctx = mp.get_context("spawn")
+    # at least 2: with a single drjit thread, mi.Bitmap's EXR loader deadlocks (drjit 1.5)
+    threads = max(2, (os.cpu_count() or 2) // workers)
+    queue = ctx.Queue()
+    with ctx.Pool(workers, initializer=_worker_init,
+                  initargs=(pickle.dumps(plan), variant, threads, queue)) as pool:
+        pending = [pool.apply_async(_worker_run, (index_of[id(s)], str(root), wait)) for s in units]
+        while pending:
+            _drain(queue, reporter)
+            still = []
+            for job in pending:
+                if not job.ready():
+                    still.append(job)
+                    continue
+                res = job.get()  # re-raises a worker's error here
+                if "deferred_index" not in res:
+                    results.append(res)
+                elif not _marker(root, plan.scenes[res["deferred_index"]]).exists():
+                    deferred.append(plan.scenes[res["deferred_index"]])
+            pending = still
+            time.sleep(0.05)
+        _drain(queue, reporter)
+    return deferred
+
+
 def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int = 1, shard: Shard | None = None,
                 limit: int | None = None, overwrite: bool = False, progress: bool = True) -> RunSummary:
     """Render (or resume) ``plan`` into ``out_dir``; see the module docstring."""
@@ -383,38 +463,18 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
     reporter = ProgressReporter(total_images, enabled=progress,
                                 description=f"{plan.name}: {len(todo)} scenes x {n_levels} levels")
     with reporter:
-        if workers <= 1 or len(todo) <= 1:
-            set_variant(variant)
-            from lightlab.pipeline.unit import render_unit
-            for scene in todo:
-                res = render_unit(plan, scene, root, variant, on_image=reporter.advance)
-                _write_marker(plan, root, scene, res)
-                results.append(asdict(res))
-        else:
-            # spawn, never fork: forking a process that runs drjit's thread pool can deadlock
-            ctx = mp.get_context("spawn")
-            # at least 2: with a single drjit thread, mi.Bitmap's EXR loader deadlocks (drjit 1.5)
-            threads = max(2, (os.cpu_count() or 2) // workers)
-            queue = ctx.Queue()
-            with ctx.Pool(workers, initializer=_worker_init,
-                          initargs=(pickle.dumps(plan), variant, threads, queue)) as pool:
-                pending = [pool.apply_async(_worker_run, (index_of[id(s)], str(root))) for s in todo]
-                while pending:
-                    _drain(queue, reporter)
-                    still = []
-                    for job in pending:
-                        if job.ready():
-                            results.append(job.get())  # re-raises a worker's error here
-                        else:
-                            still.append(job)
-                    pending = still
-                    time.sleep(0.05)
-                _drain(queue, reporter)
+        deferred = _render_units(plan, root, variant, todo, workers, reporter, results, index_of, wait=False)
+        if deferred:
+            # another run holds these units: wait for it, and render any it did not finish
+            print(f"lightlab: {len(deferred)} scenes are being rendered by another run into {root}; "
+                  "waiting for them", file=sys.stderr)
+            _render_units(plan, root, variant, deferred, workers, reporter, results, index_of, wait=True)
 
     remaining = [s for s in all_units if not _marker(root, s).exists()]
     finalized = False
     if not remaining:
-        finalize(plan, root, variant, all_units)
+        with _file_lock(root / STATE_DIR / "locks" / "finalize.lock", wait=True):  # one run at a time
+            finalize(plan, root, variant, all_units)
         finalized = True
     timings: dict[str, float] = defaultdict(float)
     cal, clip, dark = defaultdict(list), defaultdict(list), defaultdict(list)
@@ -430,7 +490,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
             dark[k] += v
         depth_clipped += r["depth_clipped_px"]
     wall = time.perf_counter() - t_start
-    summary = RunSummary(root=root, variant=variant, variant_warning=choice.warning, rendered_units=len(todo),
+    summary = RunSummary(root=root, variant=variant, variant_warning=choice.warning, rendered_units=len(results),
                          skipped_units=skipped, images=sum(r["n_images"] for r in results), wall_s=wall,
                          timings_s=dict(timings), finalized=finalized, remaining_units=len(remaining),
                          calibration_error_ev=dict(cal), clip_frac=dict(clip), dark_frac=dict(dark),
@@ -441,6 +501,11 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
 
 def _append_run_record(root: Path, summary: RunSummary, workers: int, shard: Shard | None) -> None:
     path = root / "lightlab_run.json"
+    with _file_lock(root / STATE_DIR / "locks" / "run_record.lock", wait=True):
+        _append_locked(path, summary, workers, shard)
+
+
+def _append_locked(path: Path, summary: RunSummary, workers: int, shard: Shard | None) -> None:
     runs = read_json(path).get("runs", []) if path.exists() else []
     runs.append({"finished_unix": round(time.time(), 3), "host": platform.node(), "workers": workers,
                  "shard": f"{shard.index}/{shard.count}" if shard else None, "variant": summary.variant,
