@@ -1,3 +1,18 @@
-"""lightlab: physically-based BOP datasets and illumination stress tests for 6D pose estimation."""
+"""lightlab: physically-based BOP datasets and illumination stress tests for 6D pose estimation.
+
+The Python API (``lightlab.render``, ``check``, ``load``, ``evaluate``; see :mod:`lightlab.api`) is
+loaded on first use, so ``import lightlab`` stays instant and needs neither Mitsuba nor torch.
+"""
 
 __version__ = "0.1.0"
+
+_API = ("render", "check", "load", "evaluate", "Dataset", "ImageRecord", "ObjectAnnotation")
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):
+    if name in _API:
+        import lightlab.api as api  # the API pulls in the pipeline; import lightlab alone must not
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'lightlab' has no attribute {name!r}")

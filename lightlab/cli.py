@@ -86,10 +86,19 @@ def cmd_merge(args) -> int:
     return 0
 
 
+def is_study_mapping(raw: dict) -> bool:
+    """Study YAMLs live beside dataset recipes; they are the ones with ``variants``."""
+    return "variants" in raw
+
+
 def cmd_check(args) -> int:
     from lightlab.plan.build import plan_from_file
+    from lightlab.recipe.load import read_recipe_text
     from lightlab.render.variants import resolve_variant
 
+    raw, _ = read_recipe_text(args.recipe)
+    if is_study_mapping(raw):
+        return _check_study(args)
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     n_img = sum(len(s.views) for s in plan.scenes)
     levels = len(plan.lighting.levels) if plan.lighting else 1
@@ -97,6 +106,29 @@ def cmd_check(args) -> int:
     print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels, "
           f"{len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp, "
           f"variant {choice.variant} ({choice.reason})")
+    return 0
+
+
+def _check_study(args) -> int:
+    """``check`` of a study YAML: the study schema, then its dataset recipe's plan."""
+    from pathlib import Path
+
+    from lightlab.models.study import load_study
+    from lightlab.plan.build import plan_from_file
+
+    spec = load_study(args.recipe)
+    units = len(spec.variants) * len(spec.seeds)
+    line = f"{args.recipe}: valid study. {len(spec.variants)} variants x {len(spec.seeds)} seeds = {units} units"
+    if spec.dataset.recipe:
+        dataset_recipe = Path(args.recipe).parent / spec.dataset.recipe
+        plan = plan_from_file(dataset_recipe, dict(spec.dataset.overrides or {}, **_overrides(args)),
+                              args.allow_external_paths)
+        n_img = sum(len(s.views) for s in plan.scenes)
+        line += (f"; dataset {spec.dataset.recipe}: valid, {len(plan.scenes)} scenes, {n_img} views x "
+                 f"{len(plan.lighting.levels) if plan.lighting else 1} levels")
+    else:
+        line += f"; dataset folder {spec.dataset.dir}"
+    print(line)
     return 0
 
 
@@ -164,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     common_overrides(p)
     p.set_defaults(func=cmd_merge)
 
-    p = sub.add_parser("check", help="validate a recipe and plan it without rendering")
+    p = sub.add_parser("check", help="validate a recipe (or a study YAML and its dataset recipe) and plan it "
+                                     "without rendering")
     p.add_argument("recipe")
     common_overrides(p)
     p.set_defaults(func=cmd_check)

@@ -63,3 +63,19 @@ def test_validate_checks_results_files(tmp_path, capsys):
     assert main(["validate", str(root), "--results", str(bad)]) == 1
     out = capsys.readouterr().out
     assert str(bad) in out and "line 1" in out
+
+
+def test_check_recognises_study_recipes(capsys):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    assert main(["check", str(root / "recipes" / "study_quick.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "valid study" in out and "dataset study_quick_dataset.yaml: valid" in out
+
+
+def test_dataset_folder_name_is_checked_before_rendering(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe())
+    assert main(["render", str(path), "--out", str(tmp_path / "out_mine"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "contains '_' or '-'" in err and "outmine" in err and not (tmp_path / "out_mine").exists()

@@ -23,6 +23,7 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import re
 import shutil
 import sys
 import time
@@ -130,6 +131,18 @@ def _check_clearable(root: Path, recipe_path: str) -> None:
         raise LightlabError(f"--overwrite will not clear {root}: {why}",
                             expected="a dataset folder that lightlab wrote (marked by .lightlab/state.json) and "
                                      "that holds nothing else; move your files out, or render into a new --out")
+
+
+def check_dataset_folder_name(root: Path) -> None:
+    """Refuse a dataset folder name with '_' or '-' before anything is rendered: BOP takes the
+    folder name as DATASET in result files ``METHOD_DATASET-SPLIT.csv``, so bop_toolkit and
+    ``lightlab validate`` reject such names."""
+    name = root.resolve().name
+    if "_" in name or "-" in name:
+        suggestion = re.sub(r"[_-]+", "", name) or "dataset"
+        raise LightlabError(f"dataset folder name {name!r} contains '_' or '-'", file=str(root),
+                            expected="letters and digits only (BOP result files are METHOD_DATASET-SPLIT.csv), "
+                                     f"e.g. --out {root.parent / suggestion}", found=name)
 
 
 def _prepare_root(plan: T.DatasetPlan, root: Path, overwrite: bool) -> None:
@@ -445,6 +458,8 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
     from lightlab.render.variants import resolve_variant, set_variant
 
     root = Path(out_dir)
+    if shard is None:  # a shard folder is merged under another name; the dataset's own must follow BOP
+        check_dataset_folder_name(root)
     t_start = time.perf_counter()
     choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
     variant = choice.variant
@@ -531,6 +546,7 @@ def render_recipe(recipe_path: str, out_dir: str, overrides: dict | None = None,
 def merge_datasets(sources: list[str], out_dir: str, plan: T.DatasetPlan, variant: str) -> Path:
     """Merge shard folders rendered from the same recipe into ``out_dir``."""
     root = Path(out_dir)
+    check_dataset_folder_name(root)
     h = plan_hash(plan)
     _prepare_root(plan, root, overwrite=False)
     _write_root_files(plan, root)

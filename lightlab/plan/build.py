@@ -23,20 +23,22 @@ from lightlab.io.paths import ExternalPathError, resolve_recipe_file
 from lightlab.plan import types as T
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
 from lightlab.plan.views import shell_direction
-from lightlab.recipe.load import load_recipe, recipe_line_index, yaml_path
+from lightlab.recipe.load import load_recipe, recipe_line_index, validate_recipe_mapping, yaml_path
 from lightlab.recipe.schema import ROLES, LightConfig, Recipe
 
 class _Ctx:
     """Carries the recipe file and its line index so errors can be located."""
 
-    def __init__(self, recipe_path: str, allow_external_paths: bool = False, overridden: tuple[tuple, ...] = ()):
+    def __init__(self, recipe_path: str, allow_external_paths: bool = False, overridden: tuple[tuple, ...] = (),
+                 base_dir: str | Path | None = None):
         self.file = recipe_path
         self.overridden = overridden  # YAML paths set on the command line (--set, --spp, ...)
-        self.base_dir = Path(recipe_path).resolve().parent
+        # relative paths resolve against the recipe's folder (a dict recipe: the given base_dir)
+        self.base_dir = Path(base_dir).resolve() if base_dir is not None else Path(recipe_path).resolve().parent
         self.allow_external_paths = allow_external_paths
         try:
-            self.lines = recipe_line_index(recipe_path)
-        except OSError:
+            self.lines = recipe_line_index(recipe_path) if base_dir is None else {}
+        except (OSError, RecipeError):
             self.lines = {}
 
     def where(self, loc: tuple) -> str:
@@ -379,7 +381,8 @@ def _check_depth_range(ctx: _Ctx, recipe: Recipe, scenes: list) -> None:
 
 
 def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None,
-               allow_external_paths: bool = False, overridden: tuple[tuple, ...] = ()) -> T.DatasetPlan:
+               allow_external_paths: bool = False, overridden: tuple[tuple, ...] = (),
+               base_dir: str | Path | None = None) -> T.DatasetPlan:
     """Resolve a validated recipe into a complete, deterministic plan.
 
     Layouts, lights and views of scene ``s`` of split ``p`` depend only on
@@ -388,7 +391,7 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     from lightlab.plan.placement import place_objects, stable_poses
     from lightlab.plan.views import sample_views
 
-    ctx = _Ctx(recipe_path, allow_external_paths, overridden)
+    ctx = _Ctx(recipe_path, allow_external_paths, overridden, base_dir)
     lighting = _levels(ctx, recipe)
     if lighting is None:
         _check_absolute_strengths(ctx, recipe)
@@ -489,3 +492,12 @@ def plan_from_file(recipe_path: str | Path, overrides: dict | None = None,
     recipe, raw = load_recipe(recipe_path, overrides)
     overridden = tuple(tuple(k.split(".")) for k in (overrides or {}))
     return build_plan(recipe, str(recipe_path), raw, allow_external_paths, overridden)
+
+
+def plan_from_mapping(raw: dict, base_dir: str | Path | None = None, overrides: dict | None = None,
+                      allow_external_paths: bool = False, label: str = "<recipe dict>") -> T.DatasetPlan:
+    """Validate and plan a recipe given as a dict (Python API). Relative paths in it resolve
+    against ``base_dir`` (default: the working directory); ``label`` names it in errors."""
+    recipe, given = validate_recipe_mapping(raw, label, overrides)
+    overridden = tuple(tuple(k.split(".")) for k in (overrides or {}))
+    return build_plan(recipe, label, given, allow_external_paths, overridden, base_dir or Path.cwd())

@@ -286,15 +286,24 @@ def load_recipe(path: str | Path, overrides: dict | None = None) -> tuple[Recipe
     before validation, so CLI overrides are validated like the file.
     """
     raw, text = read_recipe_text(path)
+    return validate_recipe_mapping(raw, str(path), overrides, _line_index(text, str(path)))
+
+
+def validate_recipe_mapping(raw: dict, label: str, overrides: dict | None = None,
+                            lines: dict[tuple, int] | None = None) -> tuple[Recipe, dict]:
+    """Validate a recipe given as a mapping (from a file, or a dict from Python); ``label``
+    names it in errors. Returns (validated recipe, ``raw``)."""
+    if not isinstance(raw, dict):
+        raise RecipeError("a recipe must be a mapping (key: value) at the top level", file=label,
+                          found=type(raw).__name__)
     data = copy.deepcopy(raw)
     for dotted, value in (overrides or {}).items():
         _set_dotted(data, dotted, value)
-    lines = _line_index(text, str(path))
     try:
         recipe = Recipe.model_validate(data)
     except ValidationError as err:
         overridden = tuple(tuple(k.split(".")) for k in (overrides or {}))
-        raise RecipeError(problems_from_validation(err, str(path), lines, data, overridden=overridden)) from None
+        raise RecipeError(problems_from_validation(err, label, lines or {}, data, overridden=overridden)) from None
     return recipe, raw
 
 

@@ -1,0 +1,44 @@
+"""The README's Python API block runs exactly as written (in a scratch folder that sees the
+repository's recipes), and prints what it promises."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_block(heading: str) -> str:
+    """The first ```python block under the README section ``heading``."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split(f"## {heading}", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+@pytest.mark.slow
+def test_python_api_block_runs_as_written(tmp_path):
+    pytest.importorskip("mitsuba")
+    code = readme_block("Python API (notebooks and scripts)")
+    (tmp_path / "recipes").symlink_to(ROOT / "recipes")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    lines = run.stdout.strip().splitlines()
+    assert lines[0].startswith("2 scenes;") and "L3 1000 lux" in lines[0]
+    assert lines[-1] == "1.0"  # ground truth scores 100 % ADD-0.1d
+    assert any(" px; " in ln and "lux" in ln for ln in lines)
+    assert (tmp_path / "out" / "apidemo-report" / "robustness.json").is_file()
+
+
+def test_import_lightlab_loads_neither_mitsuba_nor_torch():
+    code = "import sys, lightlab; lightlab.check; print('mitsuba' in sys.modules, 'torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.stdout.split() == ["False", "False"]
