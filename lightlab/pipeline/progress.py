@@ -1,13 +1,34 @@
-"""Progress bar (images done, images/s, ETA) with rich; silent when disabled
-or when stderr is not a terminal and CI logs would fill with redraws."""
+"""Progress of a render: images done, images/s and ETA.
+
+On a terminal: one rich bar sized to fit 80 columns (the counts and times come first, so a
+narrow terminal cuts the bar, not the ETA). Without a terminal (logs, nohup, CI): plain lines,
+one when a view finishes at most every 10 s, and a heartbeat every 30 s while nothing finishes
+(the first view of a scene includes its probe calibration and can take minutes), so a log never
+goes quiet while work runs.
+"""
 
 from __future__ import annotations
 
 import sys
+import threading
 import time
+
+PLAIN_LINE_MIN_S = 10.0
+HEARTBEAT_S = 30.0
+
+
+def _duration(seconds: float) -> str:
+    if seconds != seconds or seconds == float("inf"):
+        return "?"
+    seconds = int(round(seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
 class ProgressReporter:
+    """Counts images as views finish (``advance(n)``); usable from one thread."""
+
     def __init__(self, total_images: int, enabled: bool = True, description: str = "rendering"):
         self.total = total_images
         self.enabled = enabled and total_images > 0
@@ -17,36 +38,56 @@ class ProgressReporter:
         self._task = None
         self._t0 = time.perf_counter()
         self._last_line = 0.0
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._heartbeat: threading.Thread | None = None
+
+    def status_line(self) -> str:
+        """``12/60 images, 0.85 img/s, elapsed 0:14, ETA 0:56``."""
+        elapsed = time.perf_counter() - self._t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        return (f"{self.done}/{self.total} images, {rate:.2f} img/s, elapsed {_duration(elapsed)}, "
+                f"ETA {_duration(eta)}")
 
     def __enter__(self):
         if self.enabled and sys.stderr.isatty():
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
+            from rich.progress import BarColumn, Progress, TextColumn
 
-            self._progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                      TextColumn("images"), TextColumn("{task.fields[rate]}"),
-                                      TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                                      transient=False)
+            self._progress = Progress(TextColumn("{task.fields[status]}"), BarColumn(bar_width=None),
+                                      transient=False, expand=False)
             self._progress.__enter__()
-            self._task = self._progress.add_task(self.description, total=self.total, rate="")
+            self._progress.console.print(self.description)
+            self._task = self._progress.add_task(self.description, total=self.total, status=self.status_line())
         elif self.enabled:
             print(f"{self.description}: {self.total} images", file=sys.stderr, flush=True)
+            self._heartbeat = threading.Thread(target=self._beat, name="lightlab-progress", daemon=True)
+            self._heartbeat.start()
         return self
 
+    def _beat(self) -> None:
+        while not self._stop.wait(5.0):
+            with self._lock:
+                if time.perf_counter() - self._last_line >= HEARTBEAT_S:
+                    self._print_line("still working: ")
+
+    def _print_line(self, prefix: str = "") -> None:
+        self._last_line = time.perf_counter()
+        print(f"  {prefix}{self.status_line()}", file=sys.stderr, flush=True)
+
     def advance(self, n: int = 1) -> None:
-        self.done += n
-        elapsed = time.perf_counter() - self._t0
-        rate = self.done / elapsed if elapsed > 0 else 0.0
-        if self._progress is not None:
-            self._progress.update(self._task, advance=n, rate=f"{rate:.2f} img/s")
-        elif self.enabled and (time.perf_counter() - self._last_line > 10 or self.done == self.total):
-            # plain lines for logs: at most one every 10 s
-            self._last_line = time.perf_counter()
-            eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-            print(f"  {self.done}/{self.total} images, {rate:.2f} img/s, ETA {eta:.0f} s",
-                  file=sys.stderr, flush=True)
+        with self._lock:
+            self.done += n
+            if self._progress is not None:
+                self._progress.update(self._task, advance=n, status=self.status_line())
+            elif self.enabled and (time.perf_counter() - self._last_line > PLAIN_LINE_MIN_S
+                                   or self.done == self.total):
+                self._print_line()
 
     def __exit__(self, *exc):
+        self._stop.set()
+        if self._heartbeat is not None:
+            self._heartbeat.join(timeout=1.0)
         if self._progress is not None:
             self._progress.__exit__(*exc)
         return False
