@@ -5,7 +5,7 @@ import pytest
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError
-from lightlab.eval.synthetic import write_synthetic_dataset
+from lightlab.testing.eval_data import write_synthetic_dataset
 from lightlab.io.atomic import atomic_write_json, atomic_write_png
 
 

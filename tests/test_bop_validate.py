@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lightlab.bop import cli as bop_cli
-from lightlab.bop.synthetic import box_depth_mm, make_box_dataset
+from lightlab.testing.bop_data import box_depth_mm, make_box_dataset
 from lightlab.bop.validate import validate_dataset
 from lightlab.errors import DatasetError
 from lightlab.io.atomic import atomic_write_json, atomic_write_png, read_json, read_png

@@ -8,11 +8,11 @@ from scipy.spatial.distance import pdist
 from scipy.spatial.transform import Rotation
 
 from lightlab.bop.reader import BopDataset
-from lightlab.bop.synthetic import box_model
+from lightlab.testing.bop_data import box_model
 from lightlab.bop.writer import (SceneWriter, link_or_copy, mesh_diameter, model_info, ply_bytes,
                                  write_camera_json, write_models, write_test_targets)
 from lightlab.io.atomic import read_exr, read_json, read_png
-from lightlab.plan.types import MaterialSpec, ObjectModel, PartSpec
+from lightlab.types import MaterialSpec, ObjectModel, PartSpec
 
 W, H = 12, 9
 K = np.array([[90.0, 0.0, W / 2 - 0.5], [0.0, 91.0, H / 2 - 0.5], [0.0, 0.0, 1.0]])

@@ -6,7 +6,7 @@ import pytest
 from lightlab.camera.exposure import auto_exposure, fixed_exposure, meter_key_nit, split_exposure
 from lightlab.errors import LightlabError
 from lightlab.lighting.photometry import default_ladder
-from lightlab.plan.types import ExposureSettings, LightingPlan
+from lightlab.types import ExposureSettings, LightingPlan
 
 PLAN = LightingPlan(levels=default_ladder(), reference="L3", key_to_ambient_stops=3.0,
                     projector_fraction=0.0, group_roles=(("sky", "ambient"), ("lamp", "key")))

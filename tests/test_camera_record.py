@@ -11,7 +11,7 @@ from lightlab.camera.stats import image_stats
 from lightlab.lighting.photometry import (
     achieved_lux, check_level, default_ladder, group_targets_lux, mix_groups, solve_group_scales,
 )
-from lightlab.plan.types import ExposureSettings, LightingPlan, LightSpec, SensorSettings
+from lightlab.types import ExposureSettings, LightingPlan, LightSpec, SensorSettings
 
 TOP_KEYS = {"level", "target_illuminance_lux", "achieved_illuminance_lux", "achieved_error_ev",
             "target_ev100", "achieved_ev100",
@@ -88,7 +88,7 @@ def test_record_ev100_of_levels():
     """EV100 = log2(0.4 E): 1000 lux is 8.64, 10 lux is 2.0."""
     from lightlab.camera.record import light_record
     from lightlab.camera.exposure import fixed_exposure
-    from lightlab.plan.types import ExposureSettings, LightLevel
+    from lightlab.types import ExposureSettings, LightLevel
 
     exp = fixed_exposure(ExposureSettings(mode="fixed", fixed_ev100=8.0), None)
     rec = light_record(LightLevel("L1", 10.0), 10.0, 1000.0, {}, exp, {}, {}, "srgb", {}, {}, 0.0, 0.0)

@@ -11,7 +11,7 @@ from lightlab.camera.sensor import (
 )
 from lightlab.camera.stats import image_stats
 from lightlab.errors import LightlabError
-from lightlab.plan.types import ExposureSettings, SensorSettings
+from lightlab.types import ExposureSettings, SensorSettings
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")

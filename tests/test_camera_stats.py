@@ -7,7 +7,7 @@ import pytest
 from lightlab.camera.exposure import fixed_exposure
 from lightlab.camera.sensor import capture
 from lightlab.camera.stats import image_stats
-from lightlab.plan.types import ExposureSettings, SensorSettings
+from lightlab.types import ExposureSettings, SensorSettings
 
 EX = fixed_exposure(ExposureSettings(fixed_ev100=math.log2(400.0)), None)  # L_sat = 480 nit
 SCALE = 4095 - 256

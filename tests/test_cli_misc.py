@@ -42,7 +42,7 @@ def test_no_command_prints_help(capsys):
 
 def test_validate_checks_results_files(tmp_path, capsys):
     """`lightlab validate DIR --results CSV` applies the BOP19 results rules against DIR."""
-    from lightlab.bop.synthetic import make_box_dataset
+    from lightlab.testing.bop_data import make_box_dataset
 
     root = tmp_path / "boxes"
     make_box_dataset(root)

@@ -12,7 +12,7 @@ from lightlab.errors import LightlabError, ResultsFileError
 from lightlab.eval.api import METRICS, evaluate, level_table
 from lightlab.eval.cli import register
 from lightlab.eval.gt_results import results_from_gt
-from lightlab.eval.synthetic import write_synthetic_dataset
+from lightlab.testing.eval_data import write_synthetic_dataset
 
 pytestmark = pytest.mark.slow  # the shared fixture writes a dataset and plots (~4 s)
 

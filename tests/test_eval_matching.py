@@ -5,8 +5,8 @@ import pytest
 
 from lightlab.bop.reader import BopDataset
 from lightlab.eval.matching import ModelData, evaluate_split, greedy_match, split_units
-from lightlab.eval.results import HEADER, format_results_row, read_results_csv
-from lightlab.eval.synthetic import write_synthetic_dataset
+from lightlab.bop.results import HEADER, format_results_row, read_results_csv
+from lightlab.testing.eval_data import write_synthetic_dataset
 from lightlab.io.atomic import atomic_write_text
 
 

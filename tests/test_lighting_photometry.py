@@ -9,7 +9,7 @@ from lightlab.lighting.photometry import (
     group_targets_lux, ladder_2k, ladder_ev4, luminance_nit, lux_from_ev100, mix_groups,
     saturation_luminance_nit, solve_group_scales,
 )
-from lightlab.plan.types import LightLevel
+from lightlab.types import LightLevel
 
 
 def test_luminance_weights_rec709():

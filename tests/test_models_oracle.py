@@ -9,7 +9,7 @@ from lightlab.models.data import OBJ_SPAN, apparent_size_px, frame_spec, load_fr
 from lightlab.models.geometry import compose_pose, inplane_angle, look_at_rotation
 from lightlab.models.rgb import build_references
 from lightlab.models.rgbd import PVNLite, vote_pose
-from lightlab.models.toydata import write_toy_dataset
+from lightlab.testing.toy_pose_data import write_toy_dataset
 from lightlab.models.train import InstanceMaps, rgbd_inputs
 
 

@@ -10,7 +10,7 @@ from lightlab.models.data import CropSpec, sample_crop
 from lightlab.models.geometry import look_at_rotation, rot_z
 from lightlab.models.refiner import (RefinerHead, aligned_references, apply_update, estimate_crop, perturb_pose,
                                      quat_to_matrix, refine_targets, refiner_loss)
-from lightlab.models.toydata import write_toy_dataset
+from lightlab.testing.toy_pose_data import write_toy_dataset
 from lightlab.models.train import TrainConfig, load_checkpoint, predict, save_checkpoint, train
 
 K = np.array([[500.0, 0, 319.5], [0, 500.0, 239.5], [0, 0, 1]])

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from lightlab.errors import RecipeError
-from lightlab.models.toydata import write_toy_dataset
+from lightlab.testing.toy_pose_data import write_toy_dataset
 from lightlab.models.train import TrainConfig, load_checkpoint, predict, save_checkpoint, train
 
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from lightlab.plan.types import (Instance, MaterialSpec, ObjectModel, RenderSettings, SceneSpec,
+from lightlab.types import (Instance, MaterialSpec, ObjectModel, RenderSettings, SceneSpec,
                                  SupportSpec)
 from lightlab.render.scene import SceneRenderer
-from lightlab.render.simple import (GREY, WHITE, box_model, look_at_view, part_from_trimesh,
+from lightlab.testing.simple_scene import (GREY, WHITE, box_model, look_at_view, part_from_trimesh,
                                     simple_K, sphere_model)
 
 W, H = 64, 48

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from lightlab.io.atomic import atomic_write_png, write_exr_float32
-from lightlab.plan.types import Instance, LightSpec, ProbeSpec, RenderSettings, SceneSpec, SupportSpec
+from lightlab.types import Instance, LightSpec, ProbeSpec, RenderSettings, SceneSpec, SupportSpec
 from lightlab.render.scene import SceneRenderer
-from lightlab.render.simple import WHITE, box_model, look_at_view, simple_K
+from lightlab.testing.simple_scene import WHITE, box_model, look_at_view, simple_K
 
 W, H = 16, 12
 SETTINGS = RenderSettings(spp=4, max_depth=4)

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from lightlab.errors import LightlabError
-from lightlab.plan.types import (Instance, LightSpec, MaterialSpec, ObjectModel, RenderSettings,
+from lightlab.types import (Instance, LightSpec, MaterialSpec, ObjectModel, RenderSettings,
                                  SceneSpec, SupportSpec)
 from lightlab.render import materials
 from lightlab.render.scene import SceneRenderer, luminance
-from lightlab.render.simple import (WHITE, demo_scene, look_at_view, part_from_trimesh, simple_K,
+from lightlab.testing.simple_scene import (WHITE, demo_scene, look_at_view, part_from_trimesh, simple_K,
                                     sphere_model)
 from lightlab.render.variants import set_variant
 

@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 
 from lightlab.bop.reader import BopDataset
-from lightlab.bop.synthetic import make_box_dataset
+from lightlab.testing.bop_data import make_box_dataset
 from lightlab.io.atomic import atomic_write_json
 from lightlab.errors import DatasetError
 from lightlab.viz import cli as viz_cli

@@ -29,7 +29,7 @@ from lightlab.eval.api import evaluate
 from lightlab.eval.gt_results import results_from_gt
 from lightlab.eval.matching import ModelData
 from lightlab.eval.report import plot_curves, plot_per_object
-from lightlab.eval.synthetic import DEFAULT_LEVELS, write_synthetic_dataset
+from lightlab.testing.eval_data import DEFAULT_LEVELS, write_synthetic_dataset
 
 
 def per_metric_costs(models: dict[int, ModelData], n: int, rng: np.random.Generator) -> None:

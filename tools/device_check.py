@@ -61,7 +61,7 @@ def check_training(device: str, steps: int, work: Path) -> list[dict]:
     import numpy as np
     import torch
 
-    from lightlab.models.toydata import write_toy_dataset
+    from lightlab.testing.toy_pose_data import write_toy_dataset
     from lightlab.models.train import TrainConfig, train
 
     ds = write_toy_dataset(work / "toy", np.random.default_rng(0), n_train=16, n_test=4)

@@ -1,5 +1,5 @@
 """Built-in objects (``scenes/objects/``) and user mesh files, loaded as
-:class:`~lightlab.plan.types.ObjectModel` (parts in metres, model origin at the
+:class:`~lightlab.types.ObjectModel` (parts in metres, model origin at the
 bbox centre, symmetries in BOP's convention: mm, row-major 4x4 / axis+offset).
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 from lightlab.assets.envmaps import scenes_root
 from lightlab.assets.materials import resolve_material
 from lightlab.errors import LightlabError
-from lightlab.plan.types import MaterialSpec, ObjectModel, PartSpec
+from lightlab.types import MaterialSpec, ObjectModel, PartSpec
 
 MESH_UNITS_TO_M = {"m": 1.0, "mm": 1e-3}
 MESH_SUFFIXES = (".ply", ".obj", ".glb", ".gltf", ".stl", ".off")

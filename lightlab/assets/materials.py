@@ -1,5 +1,5 @@
 """Material presets (``scenes/materials/presets.yaml``) and their resolution into
-:class:`~lightlab.plan.types.MaterialSpec`.
+:class:`~lightlab.types.MaterialSpec`.
 
 A material is written in a recipe in one of three ways:
 
@@ -22,7 +22,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from lightlab.errors import LightlabError
-from lightlab.plan.types import MaterialSpec
+from lightlab.types import MaterialSpec
 from lightlab.assets.envmaps import scenes_root
 
 KINDS = ("diffuse", "plastic", "conductor", "dielectric", "principled")

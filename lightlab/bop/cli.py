@@ -28,7 +28,7 @@ def _results_problems(root: Path, files: list[str]) -> list:
     reader against this dataset: file name, field count, R orthonormal, per-image time."""
     from lightlab.bop.reader import BopDataset
     from lightlab.errors import ResultsFileError
-    from lightlab.eval.results import read_results_csv
+    from lightlab.bop.results import read_results_csv
 
     problems = []
     ds = BopDataset(root) if files else None

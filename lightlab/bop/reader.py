@@ -12,15 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from lightlab.bop import layout
 from lightlab.errors import DatasetError
 from lightlab.io.atomic import read_json, read_png
 
 _IMAGE_KINDS = ("rgb", "depth", "gray")
-
-
-def _split_type(split: str) -> str | None:
-    """``test_L3`` -> ``L3``; ``test`` -> None (bop_toolkit joins split and type with ``_``)."""
-    return split.split("_", 1)[1] if "_" in split else None
 
 
 class BopDataset:
@@ -68,7 +64,7 @@ class BopDataset:
         return d
 
     def _scene_dir(self, split: str, scene_id: int) -> Path:
-        d = self._split_dir(split) / f"{int(scene_id):06d}"
+        d = self._split_dir(split) / layout.scene_dir_name(scene_id)
         if not d.is_dir():
             raise DatasetError("scene folder not found", file=str(d),
                                expected=f"a scene of {self.scene_ids(split)}", found="no such folder")
@@ -102,7 +98,7 @@ class BopDataset:
         """``scene_camera.json``: per im_id ``cam_K`` (3, 3) px, ``depth_scale`` (mm per PNG
         unit, float), ``cam_R_w2c`` (3, 3) and ``cam_t_w2c`` (3,) mm when present; other keys
         pass through unchanged."""
-        path = self._scene_dir(split, scene_id) / "scene_camera.json"
+        path = self._scene_dir(split, scene_id) / layout.SCENE_CAMERA
         key = ("scene_camera", str(path))
         if key in self._cache:
             return self._cache[key]
@@ -127,7 +123,7 @@ class BopDataset:
     def scene_gt(self, split: str, scene_id: int) -> dict[int, list[dict]]:
         """``scene_gt.json``: per im_id the list (gt_id order) of ``obj_id`` (int),
         ``cam_R_m2c`` (3, 3), ``cam_t_m2c`` (3,) mm."""
-        path = self._scene_dir(split, scene_id) / "scene_gt.json"
+        path = self._scene_dir(split, scene_id) / layout.SCENE_GT
         key = ("scene_gt", str(path))
         if key in self._cache:
             return self._cache[key]
@@ -154,12 +150,12 @@ class BopDataset:
     def scene_gt_info(self, split: str, scene_id: int) -> dict[int, list[dict]]:
         """``scene_gt_info.json``: per im_id the list of ``bbox_obj``, ``bbox_visib`` ([x, y, w, h]
         px), ``px_count_*`` (int) and ``visib_fract``, as stored."""
-        path = self._scene_dir(split, scene_id) / "scene_gt_info.json"
+        path = self._scene_dir(split, scene_id) / layout.SCENE_GT_INFO
         return {int(k): list(v) for k, v in self._json(path).items()}
 
     def scene_light(self, split: str, scene_id: int) -> dict[int, dict] | None:
         """lightlab's ``scene_light.json`` sidecar keyed by im_id, or None if absent."""
-        path = self._scene_dir(split, scene_id) / "scene_light.json"
+        path = self._scene_dir(split, scene_id) / layout.SCENE_LIGHT
         raw = self._json(path, optional=True)
         if raw is None:
             return None
@@ -172,7 +168,7 @@ class BopDataset:
     def models_info(self, model_type: str | None = "eval") -> dict[int, dict]:
         """``models_eval/models_info.json`` (``model_type="eval"``) or ``models/`` (None),
         keyed by obj_id; lengths in mm."""
-        path = self._models_dir(model_type) / "models_info.json"
+        path = self._models_dir(model_type) / layout.MODELS_INFO
         return {int(k): v for k, v in self._json(path).items()}
 
     def model_mesh_mm(self, obj_id: int, model_type: str | None = "eval") -> tuple[np.ndarray, np.ndarray]:
@@ -180,7 +176,7 @@ class BopDataset:
 
         Loaded with trimesh without processing, so every stored vertex is kept
         (the BOP metrics use all vertices of ``models_eval``)."""
-        path = self._models_dir(model_type) / f"obj_{int(obj_id):06d}.ply"
+        path = self._models_dir(model_type) / layout.model_file_name(obj_id)
         key = ("mesh", str(path))
         if key in self._cache:
             return self._cache[key]
@@ -207,7 +203,7 @@ class BopDataset:
     # ------------------------------------------------------------------ targets, images
     def test_targets(self) -> list[dict]:
         """``test_targets_bop19.json``: list of ``{scene_id, im_id, obj_id, inst_count}`` (ints)."""
-        path = self.root / "test_targets_bop19.json"
+        path = self.root / layout.TEST_TARGETS_BOP19
         raw = self._json(path, keys_to_int=False)
         if not isinstance(raw, list):
             raise DatasetError("targets file is not a list", file=str(path),
@@ -229,13 +225,12 @@ class BopDataset:
         if kind not in _IMAGE_KINDS:
             raise DatasetError("unknown image kind", where="image_path",
                                expected=" | ".join(_IMAGE_KINDS), found=repr(kind))
-        ext = ".jpg" if kind != "depth" and _split_type(split) == "pbr" else ".png"
-        return self._scene_dir(split, scene_id) / kind / f"{int(im_id):06d}{ext}"
+        return self._scene_dir(split, scene_id) / kind / layout.image_file_name(im_id, layout.image_ext(split, kind))
 
     def mask_path(self, split: str, scene_id: int, im_id: int, gt_id: int, visib: bool) -> Path:
         """Path of ``mask/`` (amodal) or ``mask_visib/`` PNG for one GT instance."""
         sub = "mask_visib" if visib else "mask"
-        return self._scene_dir(split, scene_id) / sub / f"{int(im_id):06d}_{int(gt_id):06d}.png"
+        return self._scene_dir(split, scene_id) / sub / layout.mask_file_name(im_id, gt_id)
 
     def read_depth_mm(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
         """Depth image as float64 mm (PNG value x ``depth_scale``); 0 = no measurement."""
@@ -246,11 +241,14 @@ class BopDataset:
         cams = self.scene_camera(split, scene_id)
         if int(im_id) not in cams:
             raise DatasetError("image not in scene_camera.json", where=f"im_id {im_id}",
-                               file=str(self._scene_dir(split, scene_id) / "scene_camera.json"),
+                               file=str(self._scene_dir(split, scene_id) / layout.SCENE_CAMERA),
                                expected=f"one of {sorted(cams)[:10]}...", found=str(im_id))
         return read_png(path).astype(np.float64) * cams[int(im_id)]["depth_scale"]
 
     def lightlab_info(self) -> dict | None:
         """``lightlab_info.json`` at the root, or None when absent (non-lightlab dataset)."""
-        return self._json(self.root / "lightlab_info.json", keys_to_int=False, optional=True)
+        key = ("json", layout.LIGHTLAB_INFO)
+        if key not in self._cache:
+            self._cache[key] = layout.read_lightlab_info(self.root)
+        return self._cache[key]
 

@@ -16,8 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import trimesh
+from PIL import Image
+from scipy.spatial import cKDTree
 
+from lightlab.bop import layout
 from lightlab.bop.gt_info import NO_BOX, bbox_from_mask, image_targets
+from lightlab.bop.writer import mesh_diameter
 from lightlab.errors import DatasetError, Problem
 from lightlab.io.atomic import read_json
 
@@ -27,7 +32,7 @@ DIAM_TOL_REL = 1e-4
 VISIB_FRACT_TOL = 1e-6
 POSE_MIN_PIXELS = 10
 LEVEL_TYPE_RE = re.compile(r"^L\d+$")
-GEOMETRY_JSONS = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_gt_coco.json")
+GEOMETRY_JSONS = (layout.SCENE_CAMERA, layout.SCENE_GT, layout.SCENE_GT_INFO, layout.SCENE_GT_COCO)
 GEOMETRY_DIRS = ("depth", "mask", "mask_visib")
 
 
@@ -76,12 +81,9 @@ class _Ctx:
             return self._trees[obj_id]
         tree = None
         if self.model_dir is not None:
-            path = self.model_dir / f"obj_{obj_id:06d}.ply"
+            path = self.model_dir / layout.model_file_name(obj_id)
             mesh = _load_mesh(path)
             if mesh is not None:
-                import trimesh
-                from scipy.spatial import cKDTree
-
                 pts = np.asarray(mesh.vertices, dtype=np.float64)
                 if len(mesh.faces):
                     sample, _ = trimesh.sample.sample_surface(mesh, self.surface_samples, seed=obj_id)
@@ -92,8 +94,6 @@ class _Ctx:
 
 
 def _load_mesh(path: Path):
-    import trimesh
-
     if not path.is_file():
         return None
     try:
@@ -107,8 +107,6 @@ def _load_mesh(path: Path):
 
 def _read_png_checked(path: Path) -> tuple[np.ndarray | None, str | None]:
     """(array, PIL mode) or (None, None) when unreadable."""
-    from PIL import Image
-
     try:
         with Image.open(path) as im:
             mode = im.mode
@@ -145,8 +143,6 @@ def _check_rotation(ctx: _Ctx, value: Any, file: Path, where: str) -> np.ndarray
 
 # ---------------------------------------------------------------------- models
 def _check_models(ctx: _Ctx) -> None:
-    from lightlab.bop.writer import mesh_diameter
-
     for sub in ("models_eval", "models"):
         d = ctx.root / sub
         if not d.is_dir():
@@ -154,7 +150,7 @@ def _check_models(ctx: _Ctx) -> None:
                 ctx.add("models_eval/ is missing (the BOP eval scripts load it)", d,
                         expected="a models_eval folder", found="no such folder")
             continue
-        info_path = d / "models_info.json"
+        info_path = d / layout.MODELS_INFO
         info = ctx.json(info_path)
         if not isinstance(info, dict):
             if info is not None:
@@ -174,7 +170,7 @@ def _check_models(ctx: _Ctx) -> None:
                 ctx.add("model has no models_info entry", info_path, f"obj_id {int(m.group(1))}",
                         expected=f"an entry for {ply.name}", found="none")
         for obj_id, entry in sorted(parsed.items()):
-            ply = d / f"obj_{obj_id:06d}.ply"
+            ply = d / layout.model_file_name(obj_id)
             mesh = _load_mesh(ply)
             if mesh is None:
                 ctx.add("model file is missing or unreadable", ply, expected="a PLY mesh in mm",
@@ -205,7 +201,7 @@ def _check_models(ctx: _Ctx) -> None:
 
 def _check_camera_json(ctx: _Ctx) -> None:
     """``camera.json`` (optional in BOP): numeric intrinsics; its size is the image size."""
-    path = ctx.root / "camera.json"
+    path = ctx.root / layout.CAMERA_JSON
     cam = ctx.json(path, required=False)
     if cam is None:
         return
@@ -224,8 +220,8 @@ def _split_dirs(root: Path) -> list[Path]:
     for d in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
         if d.name.startswith("models"):
             continue
-        if any(c.is_dir() and ((c / "scene_camera.json").exists() or (c / "scene_gt.json").exists()
-                               or (c / "scene_camera.json.gz").exists())
+        if any(c.is_dir() and ((c / layout.SCENE_CAMERA).exists() or (c / layout.SCENE_GT).exists()
+                               or (c / (layout.SCENE_CAMERA + ".gz")).exists())
                for c in d.iterdir()):
             out.append(d)
     return out
@@ -257,10 +253,10 @@ def _int_keys(ctx: _Ctx, content: Any, path: Path) -> dict[int, Any] | None:
 def _check_scene(ctx: _Ctx, scene_dir: Path, pixels: bool = True) -> dict | None:
     """All checks of one scene folder (``pixels``: also the pixel-level checks).
     Returns parsed gt/gt_info for the targets check."""
-    cam_path = scene_dir / "scene_camera.json"
-    gt_path = scene_dir / "scene_gt.json"
-    info_path = scene_dir / "scene_gt_info.json"
-    light_path = scene_dir / "scene_light.json"
+    cam_path = scene_dir / layout.SCENE_CAMERA
+    gt_path = scene_dir / layout.SCENE_GT
+    info_path = scene_dir / layout.SCENE_GT_INFO
+    light_path = scene_dir / layout.SCENE_LIGHT
     cams = _int_keys(ctx, ctx.json(cam_path), cam_path)
     has_gt = gt_path.is_file() or gt_path.with_name(gt_path.name + ".gz").is_file()
     gts = _int_keys(ctx, ctx.json(gt_path), gt_path) if has_gt else None
@@ -335,7 +331,7 @@ def _check_scene(ctx: _Ctx, scene_dir: Path, pixels: bool = True) -> dict | None
         poses[im_id] = plist
         for gt_id in range(len(lst)):
             for sub in ("mask", "mask_visib"):
-                p = scene_dir / sub / f"{im_id:06d}_{gt_id:06d}.png"
+                p = scene_dir / sub / layout.mask_file_name(im_id, gt_id)
                 if not p.is_file():
                     ctx.add(f"{sub} file is missing", p, expected="a {0,255} uint8 PNG", found="no such file")
         info_lst = infos.get(im_id)
@@ -362,20 +358,20 @@ def _check_image_files(ctx: _Ctx, scene_dir: Path, im_ids: list[int]) -> None:
     """Every image of scene_camera has its rgb/gray/depth file (where that folder exists),
     with the extension bop_toolkit expects: ``.jpg`` for split type ``pbr``, else ``.png``."""
     split = scene_dir.parent.name
-    pbr = "_" in split and split.split("_", 1)[1] == "pbr"
+    pbr = layout.split_type(split) == "pbr"  # BOP's special split type: RGB/gray as .jpg
     for kind in ("rgb", "gray", "depth"):
         d = scene_dir / kind
         if not d.is_dir():
             continue
-        ext = ".jpg" if pbr and kind != "depth" else ".png"
+        ext = layout.image_ext(split, kind)
         names = {p.name for p in d.iterdir() if p.is_file() and not p.name.startswith(".")}
-        missing = [i for i in im_ids if f"{i:06d}{ext}" not in names]
+        missing = [i for i in im_ids if layout.image_file_name(i, ext) not in names]
         if missing:
             other = [n for n in sorted(names) if not n.endswith(ext)]
             ctx.add(f"{kind} images missing for some im_ids", d,
                     expected=f"{{im_id:06d}}{ext} for all {len(im_ids)} images"
                              + (" (split type pbr reads .jpg)" if pbr and kind != "depth" else ""),
-                    found=f"missing {[f'{i:06d}{ext}' for i in missing[:4]]}"
+                    found=f"missing {[layout.image_file_name(i, ext) for i in missing[:4]]}"
                           + (f"; other files {other[:3]}" if other else ""))
 
 
@@ -417,8 +413,7 @@ def _check_info_entry(ctx: _Ctx, info: Any, path: Path, where: str) -> None:
 
 def _check_pixels(ctx: _Ctx, scene_dir: Path, im_id: int, poses: list, infos: list,
                   K: np.ndarray | None, depth_scale: float, info_path: Path) -> None:
-    name = f"{im_id:06d}"
-    depth_path = scene_dir / "depth" / f"{name}.png"
+    depth_path = scene_dir / "depth" / layout.image_file_name(im_id)
     depth = None
     if depth_path.is_file():
         arr, mode = _read_png_checked(depth_path)
@@ -438,8 +433,8 @@ def _check_pixels(ctx: _Ctx, scene_dir: Path, im_id: int, poses: list, infos: li
         if not isinstance(info, dict):
             continue
         where = f"im_id {im_id}, gt_id {gt_id}"
-        mv_path = scene_dir / "mask_visib" / f"{name}_{gt_id:06d}.png"
-        m_path = scene_dir / "mask" / f"{name}_{gt_id:06d}.png"
+        mv_path = scene_dir / "mask_visib" / layout.mask_file_name(im_id, gt_id)
+        m_path = scene_dir / "mask" / layout.mask_file_name(im_id, gt_id)
         masks = {}
         for p in (m_path, mv_path):
             if not p.is_file():
@@ -534,7 +529,7 @@ def _check_pose(ctx: _Ctx, depth_mm: np.ndarray, mask_visib: np.ndarray, K: np.n
 # ---------------------------------------------------------------------- levels, targets
 def _level_groups(ctx: _Ctx, split_names: list[str]) -> list[list[str]]:
     """Splits that are light levels of one base split (identical geometry expected)."""
-    info = ctx.json(ctx.root / "lightlab_info.json", required=False)
+    info = ctx.json(ctx.root / layout.LIGHTLAB_INFO, required=False)
     level_names: set[str] | None = None
     if isinstance(info, dict) and isinstance(info.get("levels"), list):
         level_names = set()
@@ -608,7 +603,7 @@ def _check_levels(ctx: _Ctx, group: list[str]) -> None:
 
 def _check_targets(ctx: _Ctx, scenes_by_split: dict[str, dict[int, dict]]) -> None:
     test_splits = [s for s in scenes_by_split if s == "test" or s.startswith("test_")]
-    p19, p24 = ctx.root / "test_targets_bop19.json", ctx.root / "test_targets_bop24.json"
+    p19, p24 = ctx.root / layout.TEST_TARGETS_BOP19, ctx.root / layout.TEST_TARGETS_BOP24
     if not test_splits:
         return
     raw = ctx.json(p19)
@@ -639,7 +634,7 @@ def _check_targets(ctx: _Ctx, scenes_by_split: dict[str, dict[int, dict]]) -> No
         except (KeyError, TypeError, ValueError):
             ctx.add("bad target entry", p19, f"item {i}", expected="scene_id, im_id, obj_id, inst_count (ints)",
                     found=repr(t)[:80])
-    if (ctx.root / "lightlab_info.json").is_file():
+    if (ctx.root / layout.LIGHTLAB_INFO).is_file():
         # lightlab lists every image: a target missing here is a truncated file.
         for key, want in sorted(expected.items()):
             if want and key not in listed:

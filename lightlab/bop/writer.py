@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lightlab.bop import layout
 from lightlab.bop.gt_info import coco_annotations, coco_image_annotations, enumerate_test_targets_bop24
 from lightlab.io.atomic import (TMP_SUFFIX, atomic_write_bytes, atomic_write_json, png_bytes,
                                 write_exr_float32)
-from lightlab.plan.types import ObjectModel
+from lightlab.types import ObjectModel
 
 MODEL_DIRS = ("models", "models_eval")
 
@@ -131,8 +132,8 @@ def write_models(root: str | os.PathLike, models: Sequence[ObjectModel]) -> dict
         infos[model.obj_id] = model_info(stored, model)
     for sub in MODEL_DIRS:
         for obj_id, blob in blobs.items():
-            atomic_write_bytes(root / sub / f"obj_{obj_id:06d}.ply", blob)
-        atomic_write_json(root / sub / "models_info.json", {str(k): v for k, v in infos.items()})
+            atomic_write_bytes(root / sub / layout.model_file_name(obj_id), blob)
+        atomic_write_json(root / sub / layout.MODELS_INFO, {str(k): v for k, v in infos.items()})
     return infos
 
 
@@ -142,7 +143,7 @@ def write_camera_json(root: str | os.PathLike, K: np.ndarray, width: int, height
     """``camera.json``: ``width``, ``height``, ``fx``, ``fy``, ``cx``, ``cy`` (px), ``depth_scale``
     (mm per depth-PNG unit)."""
     K = np.asarray(K, dtype=np.float64)
-    return atomic_write_json(Path(root) / "camera.json", {
+    return atomic_write_json(Path(root) / layout.CAMERA_JSON, {
         "cx": float(K[0, 2]), "cy": float(K[1, 2]), "depth_scale": float(depth_scale),
         "fx": float(K[0, 0]), "fy": float(K[1, 1]), "height": int(height), "width": int(width)})
 
@@ -190,7 +191,7 @@ class SceneWriter:
         self.root = Path(root)
         self.split = str(split)
         self.scene_id = int(scene_id)
-        self.dir = self.root / self.split / f"{self.scene_id:06d}"
+        self.dir = layout.scene_dir(self.root, self.split, self.scene_id)
         self.geometry_from = Path(geometry_from) if geometry_from is not None else None
         self.coco = coco
         self.dataset_name = dataset_name
@@ -265,31 +266,31 @@ class SceneWriter:
                          "px_count_all": int(i["px_count_all"]), "px_count_valid": int(i["px_count_valid"]),
                          "px_count_visib": int(i["px_count_visib"]),
                          "visib_fract": float(i["visib_fract"])} for i in infos]
-        name = f"{im_id:06d}"
-        rel = f"depth/{name}.png"
+        png_name = layout.image_file_name(im_id)
+        rel = f"depth/{png_name}"
         self._put(rel, self._encoded(rel, depth_uint16, lambda: png_bytes(depth)), geometry=True)
         for gt_id, (m, mv) in enumerate(zip(masks, masks_visib)):
             for sub, src in (("mask", m), ("mask_visib", mv)):
                 arr = np.asarray(src, dtype=bool)
                 if arr.shape != (h, w):
                     raise ValueError(f"image {im_id} gt {gt_id}: {sub} is {arr.shape}, depth is {(h, w)}")
-                rel = f"{sub}/{name}_{gt_id:06d}.png"
+                rel = f"{sub}/{layout.mask_file_name(im_id, gt_id)}"
                 data = self._encoded(rel, src, lambda a=arr: png_bytes(a.astype(np.uint8) * 255))
                 self._put(rel, data, geometry=True)
         if rgb_uint8 is not None:
             rgb = np.asarray(rgb_uint8)
             if rgb.dtype != np.uint8 or rgb.shape[:2] != (h, w):
                 raise ValueError(f"image {im_id}: rgb must be uint8 {(h, w)}, got {rgb.dtype} {rgb.shape}")
-            self._put(f"rgb/{name}.png", png_bytes(rgb), geometry=False)
+            self._put(f"rgb/{png_name}", png_bytes(rgb), geometry=False)
         if hdr_float32 is not None:
-            write_exr_float32(self.dir / "hdr" / f"{name}.exr", hdr_float32)
+            write_exr_float32(self.dir / "hdr" / layout.image_file_name(im_id, ".exr"), hdr_float32)
         self._camera[im_id] = cam
         self._gt[im_id] = gt_entries
         self._gt_info[im_id] = info_entries
         if light_record is not None:
             self._light[im_id] = dict(light_record)
         if self.coco:
-            self._coco_images.append({"file_name": f"rgb/{name}.png", "height": h, "id": im_id, "width": w})
+            self._coco_images.append({"file_name": f"rgb/{png_name}", "height": h, "id": im_id, "width": w})
             obj_ids = [e["obj_id"] for e in gt_entries]
             self._obj_ids.update(obj_ids)
             first = len(self._coco_anns)
@@ -302,16 +303,16 @@ class SceneWriter:
         if self._light and set(self._light) != set(self._camera):
             missing = sorted(set(self._camera) - set(self._light))
             raise ValueError(f"{self.dir}: images {missing[:10]} have no light record")
-        atomic_write_json(self.dir / "scene_camera.json", {str(k): v for k, v in self._camera.items()})
-        atomic_write_json(self.dir / "scene_gt.json", {str(k): v for k, v in self._gt.items()})
-        atomic_write_json(self.dir / "scene_gt_info.json", {str(k): v for k, v in self._gt_info.items()})
+        atomic_write_json(self.dir / layout.SCENE_CAMERA, {str(k): v for k, v in self._camera.items()})
+        atomic_write_json(self.dir / layout.SCENE_GT, {str(k): v for k, v in self._gt.items()})
+        atomic_write_json(self.dir / layout.SCENE_GT_INFO, {str(k): v for k, v in self._gt_info.items()})
         if self.coco:
             images = sorted(self._coco_images, key=lambda im: im["id"])
-            atomic_write_json(self.dir / "scene_gt_coco.json",
+            atomic_write_json(self.dir / layout.SCENE_GT_COCO,
                               coco_annotations(images, self._coco_anns, self._obj_ids,
                                                description=self.dataset_name))
         if self._light:
-            atomic_write_json(self.dir / "scene_light.json", {str(k): v for k, v in self._light.items()})
+            atomic_write_json(self.dir / layout.SCENE_LIGHT, {str(k): v for k, v in self._light.items()})
         return self.dir
 
 
@@ -326,6 +327,6 @@ def write_test_targets(root: str | os.PathLike, targets: Sequence[Mapping],
     t19.sort(key=lambda t: (t["scene_id"], t["im_id"], t["obj_id"]))
     t24 = enumerate_test_targets_bop24(t19) if targets_bop24 is None else [
         {"im_id": int(t["im_id"]), "scene_id": int(t["scene_id"])} for t in targets_bop24]
-    p19 = atomic_write_json(root / "test_targets_bop19.json", t19)
-    p24 = atomic_write_json(root / "test_targets_bop24.json", t24)
+    p19 = atomic_write_json(root / layout.TEST_TARGETS_BOP19, t19)
+    p24 = atomic_write_json(root / layout.TEST_TARGETS_BOP24, t24)
     return p19, p24

@@ -26,7 +26,7 @@ import numpy as np
 
 from lightlab.errors import LightlabError
 from lightlab.lighting.photometry import SATURATION_FACTOR, ev100_from_lux, ev100_reflected, luminance_nit
-from lightlab.plan.types import ExposureSettings, LightingPlan
+from lightlab.types import ExposureSettings, LightingPlan
 
 LOG_AVERAGE_DELTA_NIT = 1e-4
 #: Centre-weighted metering: Gaussian weight with sigma = this x min(H, W), centred on the image.

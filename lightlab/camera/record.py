@@ -13,7 +13,7 @@ import numpy as np
 
 from lightlab.camera.exposure import Exposure
 from lightlab.lighting.photometry import ev100_from_lux
-from lightlab.plan.types import LightLevel, LightSpec
+from lightlab.types import LightLevel, LightSpec
 
 SIGNIFICANT_DIGITS = 6
 

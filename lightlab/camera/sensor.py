@@ -40,7 +40,7 @@ import scipy.fft
 from lightlab.camera.exposure import Exposure
 from lightlab.errors import LightlabError
 from lightlab.lighting.photometry import SATURATION_FACTOR
-from lightlab.plan.types import SensorSettings
+from lightlab.types import SensorSettings
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")

@@ -1,8 +1,8 @@
 """Robustness evaluator: BOP19 results over light levels -> metrics, CIs, summaries, report.
 
 Modules: ``metrics`` (error definitions, AUC conventions), ``matching`` (BOP19 greedy
-matching), ``results`` (CSV reader/validator), ``stats`` (bootstrap, McNemar, Holm,
+matching), ``stats`` (bootstrap, McNemar, Holm,
 Cochran's Q, robustness summaries), ``api.evaluate`` (the entry point), ``report``
-(JSON/CSV/Markdown/PNG), ``cli`` (``lightlab eval``), ``synthetic`` and ``gt_results``
-(test datasets and GT-derived result files).
+(JSON/CSV/Markdown/PNG), ``cli`` (``lightlab eval``), ``gt_results`` (GT-derived result files).
+The BOP19 results-CSV reader is :mod:`lightlab.bop.results` (it is a BOP format).
 """

@@ -8,18 +8,25 @@ from __future__ import annotations
 
 import platform
 from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
+import scipy
 
+from lightlab.bop import layout
 from lightlab.bop.reader import BopDataset
+from lightlab.bop.results import Results, ResultsFile, assign_levels, parse_results_name, read_results_csv
 from lightlab.errors import DatasetError, LightlabError, ResultsFileError
 from lightlab.eval import metrics as M
+from lightlab.eval import report as R
 from lightlab.eval import stats as S
 from lightlab.eval.matching import ModelData, SplitErrors, evaluate_split, split_units
-from lightlab.eval.results import Results, assign_levels, parse_results_name, read_results_csv
+from lightlab.io.atomic import read_json
+from lightlab.lighting.photometry import default_ladder, ev100_from_lux
 
-DEFAULT_LADDER_LUX = (10.0, 100.0, 1000.0, 10000.0, 100000.0)
+#: The default decade ladder by level name, for datasets whose files name no lux.
+DEFAULT_LADDER_LUX = {lv.name: lv.illuminance_lux for lv in default_ladder()}
 MAX_SYM_DISC_STEP = 0.01
 AUC_T_MAX_MM = 100.0
 
@@ -85,8 +92,8 @@ def level_table(ds: BopDataset) -> tuple[list[dict], str]:
     reference level name.
 
     Levels are the split types of the ``test_*`` splits. Lux comes from
-    ``lightlab_info.json`` (``levels``: list of ``{id|name, illuminance_lux|lux, ev100}`` or a
-    ``{name: lux | {...}}`` dict), else the median target/achieved lux of ``scene_light.json``,
+    ``lightlab_info.json`` (see :func:`lightlab.bop.layout.info_level_lux`), else the median
+    target/achieved lux of ``scene_light.json``,
     else the default decade ladder when the splits are named L1..L5. Splits without any lux
     are sorted by name and get lux/EV100 None."""
     splits = [s for s in ds.splits() if s.startswith("test_")]
@@ -94,32 +101,23 @@ def level_table(ds: BopDataset) -> tuple[list[dict], str]:
         raise DatasetError("dataset has no test_* split", file=str(ds.root),
                            expected="folders test_L1 .. test_L5 (split type = light level)",
                            found=", ".join(ds.splits()) or "no splits")
-    info = ds.lightlab_info() or {}
-    table: dict[str, float] = {}
-    raw = info.get("levels") or info.get("level_table")
-    if isinstance(raw, dict):
-        raw = [dict(v, id=k) if isinstance(v, dict) else {"id": k, "illuminance_lux": v} for k, v in raw.items()]
-    for row in raw or []:
-        if isinstance(row, dict):
-            name = row.get("id", row.get("name"))
-            lux = row.get("illuminance_lux", row.get("lux"))
-            if name is not None and lux is not None:
-                table[str(name)] = float(lux)
+    info = ds.lightlab_info()
+    table = layout.info_level_lux(info)
     rows = []
     for sp in splits:
-        lv = sp.split("_", 1)[1]
+        lv = layout.split_type(sp)
         lux = table.get(lv)
         if lux is None:
             lux = _lux_from_scene_light(ds, sp)
-        if lux is None and lv in ("L1", "L2", "L3", "L4", "L5") and len(splits) <= 5:
-            lux = DEFAULT_LADDER_LUX[int(lv[1]) - 1]
+        if lux is None and lv in DEFAULT_LADDER_LUX and len(splits) <= len(DEFAULT_LADDER_LUX):
+            lux = DEFAULT_LADDER_LUX[lv]
         rows.append({"split": sp, "level": lv, "lux": lux,
-                     "ev100": float(np.log2(0.4 * lux)) if lux else None})
+                     "ev100": float(ev100_from_lux(lux)) if lux else None})
     if all(r["lux"] is not None for r in rows):
         rows.sort(key=lambda r: r["lux"])
     else:
         rows.sort(key=lambda r: r["level"])
-    ref = info.get("reference") or info.get("reference_level")
+    ref = layout.info_reference_level(info)
     names = [r["level"] for r in rows]
     if ref not in names:
         ref = "L3" if "L3" in names else names[len(names) // 2]
@@ -180,6 +178,270 @@ def _finite(x):
     return x if np.isfinite(x) else None
 
 
+def _value_ci(value, replicates: np.ndarray) -> dict:
+    """``{value, ci_low, ci_high}`` with the 95 % percentile interval of ``replicates``."""
+    lo, hi = S.percentile_ci(replicates)
+    return {"value": _finite(value), "ci_low": _finite(lo), "ci_high": _finite(hi)}
+
+
+def _holm_adjust(mcnemar_family: list[dict]) -> None:
+    """Add ``p_holm`` to every McNemar entry of one family (Holm step-down over its ``p``)."""
+    for mc, p_holm in zip(mcnemar_family, S.holm([x["p"] for x in mcnemar_family])):
+        mc["p_holm"] = float(p_holm)
+
+
+# ------------------------------------------------------------------------- parse
+def _csv_name(name: str) -> str:
+    return name if name.lower().endswith(".csv") else name + ".csv"
+
+
+def _check_results_args(results_files: list[str], names: list[str] | None) -> None:
+    if not results_files:
+        raise ResultsFileError("no results files given", expected="at least one METHOD_DATASET-test-Lx.csv",
+                               found="none")
+    if names is not None and len(names) != len(results_files):
+        raise LightlabError("--name must be given once per results file", where="names",
+                            expected=f"{len(results_files)} names", found=f"{len(names)}")
+
+
+def parse_results(ds: BopDataset, results_files: list[str], names: list[str] | None,
+                  level_splits: list[str]) -> dict[str, dict[str, Results]]:
+    """Read every results file into ``{method: {split folder: Results}}`` (methods in file
+    order). Every file name is checked, and assigned a level, before any row is read."""
+    _check_results_args(results_files, names)
+    given = [(f, _csv_name(names[i] if names else Path(f).name)) for i, f in enumerate(results_files)]
+    files = [ResultsFile(Path(f), parse_results_name(csv_name)) for f, csv_name in given]
+    folders = assign_levels(files, level_splits)
+
+    by_method: dict[str, dict[str, Results]] = {}
+    for (f, csv_name), rf, folder in zip(given, files, folders):
+        res = read_results_csv(f, name=csv_name, dataset=ds, split=folder)
+        per = by_method.setdefault(rf.name.method, {})
+        if folder in per:
+            raise ResultsFileError("two results files for the same method and level", file=str(f),
+                                   expected=f"one file per (method, level); {rf.name.method}/{folder} also in",
+                                   found=str(per[folder].path))
+        per[folder] = res
+    return by_method
+
+
+# ------------------------------------------------------------------------- score
+@dataclass
+class Scores:
+    """Per-unit metric values of every method and level, on the shared GT units."""
+
+    models: dict[int, ModelData]
+    ref_units: dict  # the GT units of the first scored level (identical across levels)
+    values: dict[str, dict[str, dict[str, np.ndarray]]]  # method -> split -> metric -> (U,)
+    n_estimates: dict[str, dict[str, int]]  # method -> split -> estimates used
+
+    @property
+    def n_units(self) -> int:
+        return len(self.ref_units["scene_id"])
+
+
+def score_methods(ds: BopDataset, by_method: dict[str, dict[str, Results]], level_splits: list[str]) -> Scores:
+    """Match every results file to the GT and compute per-unit values of every metric."""
+    minfo = ds.models_info("eval")
+    models = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP) for o, info in minfo.items()}
+    units = {sp: split_units(ds, sp) for sp in level_splits if any(sp in v for v in by_method.values())}
+    ref_units = next(iter(units.values()))
+    for sp, u in units.items():
+        if not (np.array_equal(u["scene_id"], ref_units["scene_id"]) and np.array_equal(u["im_id"], ref_units["im_id"])
+                and np.array_equal(u["gt_id"], ref_units["gt_id"])):
+            raise DatasetError("levels do not share the same targets", file=str(ds.root / sp),
+                               expected="identical scene_gt across test levels", found="different GT instances")
+    values: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    n_est: dict[str, dict[str, int]] = {}
+    for m, per in by_method.items():
+        values[m], n_est[m] = {}, {}
+        for sp, res in per.items():
+            se = evaluate_split(ds, sp, res, models, units[sp])
+            values[m][sp] = unit_values(se)
+            n_est[m][sp] = se.n_estimates_used
+    return Scores(models, ref_units, values, n_est)
+
+
+# ------------------------------------------------------------------------- bootstrap
+@dataclass
+class Bootstrap:
+    """Point values and bootstrap replicates keyed ``(method, split, metric)``; one set of
+    scene weights serves every key, so any two keys can be differenced (paired)."""
+
+    point: dict[tuple[str, str, str], float]
+    replicates: dict[tuple[str, str, str], np.ndarray]  # (B,)
+    n_scenes: int
+
+
+def bootstrap_metrics(scores: Scores, metric_names: list[str], n_boot: int, boot_seed: int) -> Bootstrap:
+    """``n_boot`` scene resamples from ``default_rng(boot_seed)``, shared by all methods,
+    levels and metrics; medians use the weighted median, the rest the weighted mean."""
+    scene_labels, cidx = S.cluster_index(scores.ref_units["scene_id"])
+    rng = np.random.default_rng(boot_seed)
+    W = S.bootstrap_weights(len(scene_labels), n_boot, rng)
+    unit_W = W[:, cidx]
+    point, reps = {}, {}
+    for m, per in scores.values.items():
+        for sp, vals in per.items():
+            for name in metric_names:
+                v = vals[name]
+                if METRICS[name].kind == "median":
+                    point[(m, sp, name)] = float(np.median(v))
+                    reps[(m, sp, name)] = _weighted_median_reps(v, unit_W)
+                else:
+                    point[(m, sp, name)] = float(np.mean(v))
+                    reps[(m, sp, name)] = S.bootstrap_means(v, cidx, W)[:, 0]
+    return Bootstrap(point, reps, int(len(scene_labels)))
+
+
+# ------------------------------------------------------------------------- compare
+def paired_difference(scores: Scores, boot: Bootstrap, name: str, a: tuple[str, str], b: tuple[str, str]) -> dict:
+    """Paired bootstrap difference a - b of metric ``name`` for ``(method, split)`` keys (same
+    units, same bootstrap weights), plus McNemar of b vs a for binary metrics and the
+    Wilcoxon signed-rank test for the median (continuous) errors."""
+    d = boot.replicates[(*a, name)] - boot.replicates[(*b, name)]
+    lo, hi = S.percentile_ci(d)
+    ent = {"diff": _finite(boot.point[(*a, name)] - boot.point[(*b, name)]), "ci_low": _finite(lo),
+           "ci_high": _finite(hi)}
+    va, vb = scores.values[a[0]][a[1]][name], scores.values[b[0]][b[1]][name]
+    if METRICS[name].kind == "binary":
+        ent["mcnemar"] = S.mcnemar(vb > 0.5, va > 0.5)
+    elif METRICS[name].kind == "median":
+        ent["wilcoxon"] = S.wilcoxon_signed_rank(vb, va)
+    return ent
+
+
+def _compare_levels(scores: Scores, boot: Bootstrap, metric_names: list[str], levels: list[dict],
+                    method: str, other: str, same_split_as: str | None, family: list[dict]) -> dict:
+    """``{level: {metric: paired entry}}`` of ``method`` at each level against ``other`` at the
+    same level (``same_split_as`` None) or at split ``same_split_as``; McNemar entries are
+    appended to ``family`` for one Holm adjustment."""
+    out: dict = {}
+    for r in levels:
+        sp = r["split"]
+        b_split = sp if same_split_as is None else same_split_as
+        if sp not in scores.values[method] or b_split not in scores.values[other] or \
+                (same_split_as is not None and sp == same_split_as):
+            continue
+        for name in metric_names:
+            ent = paired_difference(scores, boot, name, (method, sp), (other, b_split))
+            if "mcnemar" in ent:
+                family.append(ent["mcnemar"])
+            out.setdefault(r["level"], {})[name] = ent
+    return out
+
+
+def compare_to_reference(scores: Scores, boot: Bootstrap, metric_names: list[str], levels: list[dict],
+                         ref_idx: int, method: str) -> dict:
+    """Each level vs the reference level within ``method`` (Holm within the method)."""
+    ref_sp = levels[ref_idx]["split"]
+    if ref_sp not in scores.values[method]:
+        return {}
+    family: list[dict] = []
+    out = _compare_levels(scores, boot, metric_names, levels, method, method, ref_sp, family)
+    _holm_adjust(family)
+    return out
+
+
+def compare_to_baseline(scores: Scores, boot: Bootstrap, metric_names: list[str], levels: list[dict],
+                        baseline: str) -> dict:
+    """Each non-baseline method vs the baseline per level; Holm across methods x levels x
+    binary metrics."""
+    comparisons, family = {}, []
+    for m in scores.values:
+        if m != baseline:
+            comparisons[m] = _compare_levels(scores, boot, metric_names, levels, m, baseline, None, family)
+    _holm_adjust(family)
+    return comparisons
+
+
+# ------------------------------------------------------------------------- per method
+def _robustness_summaries(scores: Scores, boot: Bootstrap, metric_names: list[str], levels: list[dict],
+                          ref_idx: int, method: str, baseline: str) -> dict:
+    """Robustness summaries of every rate metric over the whole ladder (with CIs)."""
+    ev = np.array([r["ev100"] for r in levels])
+    summ = {}
+    for name in (n for n in metric_names if METRICS[n].kind != "median"):
+        A = np.array([boot.point[(method, r["split"], name)] for r in levels])
+        Ab = np.stack([boot.replicates[(method, r["split"], name)] for r in levels], axis=1)
+        s_pt = S.robustness_summaries(A, ev, ref_idx)
+        s_bt = S.robustness_summaries(Ab, ev, ref_idx)
+        ent = {key: _value_ci(s_pt[key], s_bt[key])
+               for key in ("mA", "A_min", "mRR", "mRR_dark", "mRR_bright", "aurc", "raurc")}
+        ent["argmin_level"] = levels[int(s_pt["argmin"])]["level"]
+        rho_lo, rho_hi = S.percentile_ci(s_bt["rho"])
+        ent["retention"] = {r["level"]: {"value": _finite(s_pt["rho"][i]), "ci_low": _finite(rho_lo[i]),
+                                         "ci_high": _finite(rho_hi[i])} for i, r in enumerate(levels)}
+        ent["degradation"] = {r["level"]: _finite(s_pt["D"][i]) for i, r in enumerate(levels)}
+        ent["useful_range"] = S.useful_range_stops(A, ev, ref_idx)
+        if method != baseline and all(r["split"] in scores.values[baseline] for r in levels):
+            Abase = np.array([boot.point[(baseline, r["split"], name)] for r in levels])
+            ent["ce_vs_baseline"] = S.corruption_error(A, Abase)
+            ent["relce_vs_baseline"] = S.relative_corruption_error(A, Abase, ref_idx)
+        summ[name] = ent
+    return summ
+
+
+def method_report(scores: Scores, boot: Bootstrap, metric_names: list[str], levels: list[dict], ref_idx: int,
+                  method: str, baseline: str, files: dict[str, Results]) -> dict:
+    """``methods.<method>`` of the report: per-level metrics, summaries, vs-reference
+    comparisons and Cochran's Q."""
+    values = scores.values[method]
+    lv_out = {}
+    for r in levels:
+        sp = r["split"]
+        if sp in values:
+            met = {name: dict(_value_ci(boot.point[(method, sp, name)], boot.replicates[(method, sp, name)]),
+                              n=scores.n_units) for name in metric_names}
+            lv_out[r["level"]] = {"split": sp, "n_estimates_used": scores.n_estimates[method][sp], "metrics": met}
+    complete = all(r["split"] in values for r in levels)
+    all_levels_known = all(r["ev100"] is not None for r in levels)
+    summ = (_robustness_summaries(scores, boot, metric_names, levels, ref_idx, method, baseline)
+            if complete and all_levels_known else {})
+    vs_ref = compare_to_reference(scores, boot, metric_names, levels, ref_idx, method)
+    cq = {}
+    if complete:
+        for name in (n for n in metric_names if METRICS[n].kind == "binary"):
+            cq[name] = S.cochran_q(np.stack([values[r["split"]][name] > 0.5 for r in levels], axis=1))
+    return {"levels": lv_out, "summaries": summ, "vs_reference": vs_ref, "cochran_q": cq,
+            "files": {sp: str(res.path) for sp, res in files.items()}}
+
+
+def per_object_values(scores: Scores, metric_names: list[str], levels: list[dict]) -> dict:
+    """Point values per method, level and object: ``{method: {level: {obj_id: {metric: v}}}}``."""
+    per_object: dict = {}
+    for m, values in scores.values.items():
+        for r in levels:
+            sp = r["split"]
+            if sp not in values:
+                continue
+            for obj in sorted(scores.models):
+                sel = scores.ref_units["obj_id"] == obj
+                if not sel.any():
+                    continue
+                for name in metric_names:
+                    v = values[sp][name][sel]
+                    val = np.median(v) if METRICS[name].kind == "median" else np.mean(v)
+                    per_object.setdefault(m, {}).setdefault(r["level"], {}).setdefault(str(obj), {})[name] = _finite(val)
+    return per_object
+
+
+# ------------------------------------------------------------------------- assemble
+def _image_size_px(ds: BopDataset) -> list | None:
+    cam = ds.root / layout.CAMERA_JSON
+    if not cam.is_file():
+        return None
+    c = read_json(cam)
+    return [c.get("width"), c.get("height")]
+
+
+def _lightlab_version() -> str | None:
+    try:
+        return version("lightlab")
+    except PackageNotFoundError:
+        return None
+
+
 def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | None = None,
              baseline: str | None = None, n_boot: int = S.DEFAULT_B, boot_seed: int = 0,
              metrics: list[str] | None = None, plots: bool = True) -> dict:
@@ -191,245 +453,52 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
     ``numpy.random.default_rng(boot_seed)``, shared by all methods, levels and metrics (so
     every difference is paired). ``plots=False`` skips the PNGs. Returns the
     ``robustness.json`` content."""
-    from lightlab.eval import report as R
-
     ds = BopDataset(dataset_dir)
-    out_dir = Path(out_dir)
     metric_names = list(metrics) if metrics else list(METRICS)
     for m in metric_names:
         if m not in METRICS:
             raise LightlabError("unknown metric", where="metrics", expected=", ".join(METRICS), found=m)
-    if not results_files:
-        raise ResultsFileError("no results files given", expected="at least one METHOD_DATASET-test-Lx.csv",
-                               found="none")
-    if names is not None and len(names) != len(results_files):
-        raise LightlabError("--name must be given once per results file", where="names",
-                            expected=f"{len(results_files)} names", found=f"{len(names)}")
+    _check_results_args(results_files, names)  # before the dataset's levels are read
     levels, ref_level = level_table(ds)
-    level_splits = [r["split"] for r in levels]
-
-    # Parse names first so a bad name fails before any scoring.
-    parsed = []
-    for i, f in enumerate(results_files):
-        nm = names[i] if names else Path(f).name
-        rn = parse_results_name(nm if nm.lower().endswith(".csv") else nm + ".csv")
-        parsed.append((f, nm, rn))
-
-    class _N:  # minimal stand-in so assign_levels can report names before reading rows
-        def __init__(self, path, name):
-            self.path, self.name = Path(path), name
-    folders = assign_levels([_N(f, rn) for f, _, rn in parsed], level_splits)
-
-    by_method: dict[str, dict[str, Results]] = {}
-    for (f, nm, rn), folder in zip(parsed, folders):
-        res = read_results_csv(f, name=nm if nm.lower().endswith(".csv") else nm + ".csv", dataset=ds, split=folder)
-        per = by_method.setdefault(rn.method, {})
-        if folder in per:
-            raise ResultsFileError("two results files for the same method and level", file=str(f),
-                                   expected=f"one file per (method, level); {rn.method}/{folder} also in",
-                                   found=str(per[folder].path))
-        per[folder] = res
+    by_method = parse_results(ds, results_files, names, [r["split"] for r in levels])
     methods = list(by_method)
     baseline = baseline or methods[0]
     if baseline not in by_method:
         raise LightlabError("baseline is not one of the methods", where="baseline",
                             expected=", ".join(methods), found=baseline)
 
-    # Geometry.
-    minfo = ds.models_info("eval")
-    models = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP) for o, info in minfo.items()}
-    units = {sp: split_units(ds, sp) for sp in level_splits if any(sp in v for v in by_method.values())}
-    ref_units = next(iter(units.values()))
-    for sp, u in units.items():
-        if not (np.array_equal(u["scene_id"], ref_units["scene_id"]) and np.array_equal(u["im_id"], ref_units["im_id"])
-                and np.array_equal(u["gt_id"], ref_units["gt_id"])):
-            raise DatasetError("levels do not share the same targets", file=str(ds.root / sp),
-                               expected="identical scene_gt across test levels", found="different GT instances")
-
-    # Errors and per-unit values.
-    values: dict[str, dict[str, dict[str, np.ndarray]]] = {}
-    n_est: dict[str, dict[str, int]] = {}
-    for m, per in by_method.items():
-        values[m], n_est[m] = {}, {}
-        for sp, res in per.items():
-            se = evaluate_split(ds, sp, res, models, units[sp])
-            values[m][sp] = unit_values(se)
-            n_est[m][sp] = se.n_estimates_used
-
-    # Shared bootstrap over scenes.
-    scene_labels, cidx = S.cluster_index(ref_units["scene_id"])
-    rng = np.random.default_rng(boot_seed)
-    W = S.bootstrap_weights(len(scene_labels), n_boot, rng)
-    unit_W = W[:, cidx]
-    reps: dict = {}
-    point: dict = {}
-    for m in methods:
-        for sp in values[m]:
-            for name in metric_names:
-                v = values[m][sp][name]
-                if METRICS[name].kind == "median":
-                    point[(m, sp, name)] = float(np.median(v))
-                    reps[(m, sp, name)] = _weighted_median_reps(v, unit_W)
-                else:
-                    point[(m, sp, name)] = float(np.mean(v))
-                    reps[(m, sp, name)] = S.bootstrap_means(v, cidx, W)[:, 0]
-
-    n_units = len(ref_units["scene_id"])
-    ev = [r["ev100"] for r in levels]
+    scores = score_methods(ds, by_method, [r["split"] for r in levels])
+    boot = bootstrap_metrics(scores, metric_names, n_boot, boot_seed)
     ref_idx = [r["level"] for r in levels].index(ref_level)
-    all_levels_known = all(e is not None for e in ev)
-    rate_metrics = [n for n in metric_names if METRICS[n].kind != "median"]
-    binary_metrics = [n for n in metric_names if METRICS[n].kind == "binary"]
-
-    def paired(name: str, a: tuple[str, str], b: tuple[str, str]) -> dict:
-        """Paired bootstrap difference a - b of metric ``name`` for ``(method, split)`` keys
-        (same units, same bootstrap weights), plus McNemar of b vs a for binary metrics."""
-        d = reps[(*a, name)] - reps[(*b, name)]
-        lo, hi = S.percentile_ci(d)
-        ent = {"diff": _finite(point[(*a, name)] - point[(*b, name)]), "ci_low": _finite(lo), "ci_high": _finite(hi)}
-        if name in binary_metrics:
-            ent["mcnemar"] = S.mcnemar(values[b[0]][b[1]][name] > 0.5, values[a[0]][a[1]][name] > 0.5)
-        elif METRICS[name].kind == "median":
-            # continuous per-target errors: a rank test beside the bootstrap CI of the medians
-            ent["wilcoxon"] = S.wilcoxon_signed_rank(values[b[0]][b[1]][name], values[a[0]][a[1]][name])
-        return ent
-
-    out_methods = {}
-    for m in methods:
-        lv_out = {}
-        for r in levels:
-            sp = r["split"]
-            if sp not in values[m]:
-                continue
-            met = {}
-            for name in metric_names:
-                lo, hi = S.percentile_ci(reps[(m, sp, name)])
-                met[name] = {"value": _finite(point[(m, sp, name)]), "ci_low": _finite(lo), "ci_high": _finite(hi),
-                             "n": n_units}
-            lv_out[r["level"]] = {"split": sp, "n_estimates_used": n_est[m][sp], "metrics": met}
-        summ = {}
-        complete = all(r["split"] in values[m] for r in levels)
-        if complete and all_levels_known:
-            for name in rate_metrics:
-                A = np.array([point[(m, r["split"], name)] for r in levels])
-                Ab = np.stack([reps[(m, r["split"], name)] for r in levels], axis=1)
-                s_pt = S.robustness_summaries(A, np.array(ev), ref_idx)
-                s_bt = S.robustness_summaries(Ab, np.array(ev), ref_idx)
-                ent = {}
-                for key in ("mA", "A_min", "mRR", "mRR_dark", "mRR_bright", "aurc", "raurc"):
-                    lo, hi = S.percentile_ci(s_bt[key])
-                    ent[key] = {"value": _finite(s_pt[key]), "ci_low": _finite(lo), "ci_high": _finite(hi)}
-                ent["argmin_level"] = levels[int(s_pt["argmin"])]["level"]
-                rho_lo, rho_hi = S.percentile_ci(s_bt["rho"])
-                ent["retention"] = {r["level"]: {"value": _finite(s_pt["rho"][i]), "ci_low": _finite(rho_lo[i]),
-                                                 "ci_high": _finite(rho_hi[i])} for i, r in enumerate(levels)}
-                ent["degradation"] = {r["level"]: _finite(s_pt["D"][i]) for i, r in enumerate(levels)}
-                ent["useful_range"] = S.useful_range_stops(A, np.array(ev), ref_idx)
-                if m != baseline and all(r["split"] in values[baseline] for r in levels):
-                    Abase = np.array([point[(baseline, r["split"], name)] for r in levels])
-                    ent["ce_vs_baseline"] = S.corruption_error(A, Abase)
-                    ent["relce_vs_baseline"] = S.relative_corruption_error(A, Abase, ref_idx)
-                summ[name] = ent
-        # Level vs reference within the method: paired bootstrap diff + McNemar (Holm within method).
-        vs_ref = {}
-        ref_sp = levels[ref_idx]["split"]
-        if ref_sp in values[m]:
-            fam = []
-            for r in levels:
-                sp = r["split"]
-                if sp == ref_sp or sp not in values[m]:
-                    continue
-                for name in metric_names:
-                    ent = paired(name, (m, sp), (m, ref_sp))
-                    if "mcnemar" in ent:
-                        fam.append(ent["mcnemar"])
-                    vs_ref.setdefault(r["level"], {})[name] = ent
-            for mc, ph in zip(fam, S.holm([x["p"] for x in fam])):
-                mc["p_holm"] = float(ph)
-        cq = {}
-        if complete:
-            for name in binary_metrics:
-                mat = np.stack([values[m][r["split"]][name] > 0.5 for r in levels], axis=1)
-                cq[name] = S.cochran_q(mat)
-        out_methods[m] = {"levels": lv_out, "summaries": summ, "vs_reference": vs_ref, "cochran_q": cq,
-                          "files": {sp: str(res.path) for sp, res in by_method[m].items()}}
-
-    # Method vs baseline, per level; Holm across (methods x levels x binary metrics).
-    comparisons = {}
-    fam = []
-    for m in methods:
-        if m == baseline:
-            continue
-        comp = {}
-        for r in levels:
-            sp = r["split"]
-            if sp not in values[m] or sp not in values[baseline]:
-                continue
-            for name in metric_names:
-                ent = paired(name, (m, sp), (baseline, sp))
-                if "mcnemar" in ent:
-                    fam.append(ent["mcnemar"])
-                comp.setdefault(r["level"], {})[name] = ent
-        comparisons[m] = comp
-    for mc, ph in zip(fam, S.holm([x["p"] for x in fam])):
-        mc["p_holm"] = float(ph)
-
-    # Per-object breakdown (point values).
-    per_object = {}
-    for m in methods:
-        for r in levels:
-            sp = r["split"]
-            if sp not in values[m]:
-                continue
-            for obj in sorted(models):
-                sel = ref_units["obj_id"] == obj
-                if not sel.any():
-                    continue
-                for name in metric_names:
-                    v = values[m][sp][name][sel]
-                    val = np.median(v) if METRICS[name].kind == "median" else np.mean(v)
-                    per_object.setdefault(m, {}).setdefault(r["level"], {}).setdefault(str(obj), {})[name] = _finite(val)
-
-    import scipy
-    cam = ds.root / "camera.json"
-    im_size = None
-    if cam.is_file():
-        from lightlab.io.atomic import read_json
-        c = read_json(cam)
-        im_size = [c.get("width"), c.get("height")]
-    try:
-        from importlib.metadata import version
-        ll_version = version("lightlab")
-    except Exception:
-        ll_version = None
     report = {
         "dataset": str(ds.root),
         # lightlab_info.json minus its file manifest: recipe hash, versions, variant, spp, seeds...
         "dataset_provenance": {k: v for k, v in (ds.lightlab_info() or {}).items() if k not in ("manifest", "files")},
         "levels": levels,
         "reference_level": ref_level,
-        "methods": out_methods,
+        "methods": {m: method_report(scores, boot, metric_names, levels, ref_idx, m, baseline, by_method[m])
+                    for m in methods},
         "baseline": baseline,
-        "comparisons_vs_baseline": comparisons,
+        "comparisons_vs_baseline": compare_to_baseline(scores, boot, metric_names, levels, baseline),
         "covariates": {r["level"]: level_covariates(ds, r["split"]) for r in levels},
-        "per_object": per_object,
+        "per_object": per_object_values(scores, metric_names, levels),
         "metrics": {n: {"kind": METRICS[n].kind, "unit": METRICS[n].unit, "description": METRICS[n].description}
                     for n in metric_names},
         "objects": {str(o): {"diameter_mm": md.diameter_mm, "symmetric": md.symmetric, "n_points": len(md.pts_mm),
-                             "n_symmetries": len(md.S_R)} for o, md in models.items()},
+                             "n_symmetries": len(md.S_R)} for o, md in scores.models.items()},
         "settings": {
             "n_boot": n_boot, "boot_seed": boot_seed, "bootstrap_unit": "scene", "ci": "percentile 95%",
             "auc_convention": "exact", "auc_t_max_mm": AUC_T_MAX_MM, "max_sym_disc_step": MAX_SYM_DISC_STEP,
-            "recall_thresholds": "strict <", "visib_min_targets": 0.1, "image_size_px": im_size,
+            "recall_thresholds": "strict <", "visib_min_targets": 0.1, "image_size_px": _image_size_px(ds),
             "mspd_normalisation": "x 640 / image width",
             "vsd": "not computed: ar_mssd_mspd = (AR_MSSD + AR_MSPD) / 2 is reported instead of BOP AR",
             "matching": "per error type, greedy by score, top-k = inst_count, lowest error, threshold-free",
             "holm_family_vs_baseline": "non-baseline methods x levels x binary metrics",
             "holm_family_vs_reference": "per method: levels x binary metrics",
-            "n_units": n_units, "n_scenes": int(len(scene_labels)),
+            "n_units": scores.n_units, "n_scenes": boot.n_scenes,
         },
-        "versions": {"lightlab": ll_version, "numpy": np.__version__, "scipy": scipy.__version__,
+        "versions": {"lightlab": _lightlab_version(), "numpy": np.__version__, "scipy": scipy.__version__,
                      "python": platform.python_version()},
     }
-    R.write_outputs(report, out_dir, plots=plots)
+    R.write_outputs(report, Path(out_dir), plots=plots)
     return report

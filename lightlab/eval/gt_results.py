@@ -8,7 +8,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lightlab.errors import LightlabError
-from lightlab.eval.results import HEADER, format_results_row
+from lightlab.bop.results import HEADER, format_results_row
 from lightlab.io.atomic import atomic_write_text
 
 

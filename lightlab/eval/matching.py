@@ -14,9 +14,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from PIL import Image
 
+from lightlab.bop import layout
 from lightlab.errors import DatasetError
 from lightlab.eval import metrics as M
+from lightlab.io.atomic import read_json
 
 #: error types computed per (estimate, GT) pair; "rete" matches on max(re/5 deg, te/50 mm)
 ERROR_TYPES = ("add", "adds", "ad", "prj", "mssd", "mspd", "rete")
@@ -91,14 +94,12 @@ class SplitErrors:
 
 def _image_width(ds, split: str, scene_id: int, im_id: int, cache: dict) -> int:
     if "camera" not in cache:
-        cam = ds.root / "camera.json"
-        from lightlab.io.atomic import read_json
+        cam = ds.root / layout.CAMERA_JSON
         cache["camera"] = read_json(cam) if cam.is_file() else None
     if cache["camera"] and "width" in cache["camera"]:
         return int(cache["camera"]["width"])
     key = (split, scene_id)
     if key not in cache:
-        from PIL import Image
         for kind in ("rgb", "gray"):
             p = ds.image_path(split, scene_id, im_id, kind)
             if p.is_file():
@@ -106,9 +107,9 @@ def _image_width(ds, split: str, scene_id: int, im_id: int, cache: dict) -> int:
                     cache[key] = im.size[0]
                 break
         else:
-            raise DatasetError("cannot find the image width", file=str(ds.root / "camera.json"),
+            raise DatasetError("cannot find the image width", file=str(ds.root / layout.CAMERA_JSON),
                                expected="camera.json with width, or rgb/gray images",
-                               found=f"neither for {split}/{scene_id:06d}")
+                               found=f"neither for {split}/{layout.scene_dir_name(scene_id)}")
     return cache[key]
 
 
@@ -125,12 +126,12 @@ def split_units(ds, split: str) -> dict:
     for ti, tg in enumerate(targets):
         sc, im, obj, k = tg["scene_id"], tg["im_id"], tg["obj_id"], tg["inst_count"]
         if sc not in present:
-            raise DatasetError("target scene missing from split", file=str(ds.root / "test_targets_bop19.json"),
+            raise DatasetError("target scene missing from split", file=str(ds.root / layout.TEST_TARGETS_BOP19),
                                where=f"item {ti}", expected=f"a scene of {split}", found=str(sc))
         gts = ds.scene_gt(split, sc).get(im)
         if gts is None:
             raise DatasetError("target image missing from scene_gt.json",
-                               file=str(ds.root / split / f"{sc:06d}" / "scene_gt.json"),
+                               file=str(layout.path(ds.root, "scene_gt", split=split, scene_id=sc)),
                                where=f"target item {ti}", expected=f"im_id {im}", found="absent")
         try:
             infos = ds.scene_gt_info(split, sc).get(im)
@@ -143,7 +144,7 @@ def split_units(ds, split: str) -> dict:
             cand = vis if len(vis) >= k else vis + [g for g in cand if g not in vis]
         cand = sorted(cand[:k])
         if len(cand) < k:
-            raise DatasetError("target inst_count exceeds GT instances", file=str(ds.root / "test_targets_bop19.json"),
+            raise DatasetError("target inst_count exceeds GT instances", file=str(ds.root / layout.TEST_TARGETS_BOP19),
                                where=f"item {ti}", expected=f"<= {len(cand)} instances of obj {obj}",
                                found=f"inst_count {k}")
         cam = ds.scene_camera(split, sc)[im]
@@ -183,7 +184,7 @@ def pair_errors(models: dict[int, ModelData], obj_id: np.ndarray, R_e, t_e, R_g,
 
 
 def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None) -> SplitErrors:
-    """Match one results file (:class:`~lightlab.eval.results.Results`) against ``split`` and
+    """Match one results file (:class:`~lightlab.bop.results.Results`) against ``split`` and
     return the per-unit errors."""
     units = units if units is not None else split_units(ds, split)
     U = len(units["obj_id"])

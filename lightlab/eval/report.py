@@ -6,6 +6,12 @@ import csv
 import io
 from pathlib import Path
 
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window (and no display needed)
+import matplotlib.pyplot as plt  # noqa: E402  (after the backend is chosen)
+import numpy as np  # noqa: E402
+
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 CSV_COLUMNS = ("method", "level", "metric", "value", "ci_low", "ci_high", "n")
@@ -102,10 +108,6 @@ def _png(fig) -> bytes:
 def plot_curves(report: dict, out_dir: Path) -> list[Path]:
     """One PNG per metric: value vs EV100 with 95% CI bands, one line per method; the top
     axis labels the levels in lux."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     levels = report["levels"]
     if any(r["ev100"] is None for r in levels):
         xs = list(range(len(levels)))
@@ -146,11 +148,6 @@ def plot_curves(report: dict, out_dir: Path) -> list[Path]:
 
 def plot_per_object(report: dict, out_dir: Path, metric: str = "ad_0.1d") -> Path | None:
     """Grouped bars of one metric per object, one panel per method, bars per level."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
     per = report["per_object"]
     if not per or metric not in report["metrics"]:
         return None

@@ -9,6 +9,7 @@ differences (levels, methods) use the same resampled indices automatically.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy import stats as sps
@@ -72,7 +73,6 @@ def percentile_ci(replicates: np.ndarray, alpha: float = 0.05, axis: int = 0) ->
     if np.isnan(r).all():
         shape = np.delete(np.array(r.shape), axis) if r.ndim > 1 else ()
         return np.full(tuple(shape), np.nan), np.full(tuple(shape), np.nan)
-    import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns give NaN bounds
         lo, hi = np.nanpercentile(r, q, axis=axis)

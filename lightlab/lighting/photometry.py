@@ -19,7 +19,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from lightlab.errors import CalibrationError, LightlabError
-from lightlab.plan.types import LightLevel
+from lightlab.types import LightLevel
 
 with warnings.catch_warnings():
     # colour warns that matplotlib-dependent features are unavailable; irrelevant here.

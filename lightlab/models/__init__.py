@@ -7,7 +7,6 @@
 - :mod:`.rgbd`: PVN-Lite (PVN3D structure: voting + Kabsch).
 - :mod:`.train`: ``train``/``predict`` (deterministic), :mod:`.study`: ``run_study``,
   :mod:`.cost`: parameters, MACs, latency; :mod:`.cli`: ``train``, ``predict``, ``study``.
-- :mod:`.toydata`: a tiny ray-cast BOP dataset for tests.
 
 Submodules are imported lazily by their users so that importing ``lightlab.models`` is cheap.
 """

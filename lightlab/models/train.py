@@ -25,7 +25,7 @@ import torch
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError, LightlabError
-from lightlab.eval.results import HEADER as RESULTS_HEADER, format_results_row
+from lightlab.bop.results import HEADER as RESULTS_HEADER, format_results_row
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256
 from lightlab.models.attention import ATTENTION_KINDS, gate_stats, recording_gates
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
@@ -519,7 +519,7 @@ def objects_from_meta(meta: dict) -> dict[int, ObjectInfo]:
 
 # ---------------------------------------------------------------------------- prediction
 def format_results_csv(rows: list[dict]) -> str:
-    """BOP19 results CSV (header + one :func:`lightlab.eval.results.format_results_row` line per
+    """BOP19 results CSV (header + one :func:`lightlab.bop.results.format_results_row` line per
     estimate): scene_id,im_id,obj_id,score,R (9 row-major, spaces),t (3, mm),time (s)."""
     lines = [RESULTS_HEADER] + [format_results_row(r["scene_id"], r["im_id"], r["obj_id"], r["score"], r["R"],
                                                    r["t"], r["time"]) for r in rows]

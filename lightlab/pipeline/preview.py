@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lightlab.plan import types as T
+from lightlab import types as T
 
 
 def scale_view(view: T.ViewSpec, width: int) -> T.ViewSpec:

@@ -30,7 +30,7 @@ from pathlib import Path
 from lightlab import __version__
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
-from lightlab.plan import types as T
+from lightlab import types as T
 
 STATE_DIR = ".lightlab"
 

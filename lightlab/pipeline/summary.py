@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lightlab.plan import types as T
+from lightlab import types as T
 
 
 def print_summary(plan: T.DatasetPlan, summary) -> None:

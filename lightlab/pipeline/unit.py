@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lightlab.errors import CalibrationError, Problem
-from lightlab.plan import types as T
+from lightlab import types as T
 
 
 @dataclass

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lightlab.errors import LightlabError, Problem, RecipeError
-from lightlab.plan import types as T
+from lightlab import types as T
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
 from lightlab.plan.views import shell_direction
 from lightlab.recipe.load import load_recipe, recipe_line_index, yaml_path

@@ -1,6 +1,6 @@
 """Rigid transforms, look-at cameras and pinhole intrinsics (pure numpy).
 
-Conventions (see :mod:`lightlab.plan.types`): world is right-handed, Z up, metres;
+Conventions (see :mod:`lightlab.types`): world is right-handed, Z up, metres;
 camera frame is OpenCV (+X right, +Y down, +Z forward); a pose ``(R, t)`` maps
 ``x_dst = R @ x_src + t``; pixel centres sit at integer coordinates, so a
 centred principal point is ``cx = W/2 - 0.5``. BOP wants model->camera

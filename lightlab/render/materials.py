@@ -6,7 +6,7 @@ import warnings
 from typing import Iterable
 
 from lightlab.errors import LightlabError
-from lightlab.plan.types import MaterialSpec
+from lightlab.types import MaterialSpec
 
 MIN_GLASS_DEPTH = 8
 

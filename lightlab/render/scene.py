@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lightlab.errors import LightlabError
-from lightlab.plan.types import (Instance, LightSpec, MaterialSpec, ProbeSpec, RenderSettings,
+from lightlab.types import (Instance, LightSpec, MaterialSpec, ProbeSpec, RenderSettings,
                                  SceneSpec, ViewSpec)
 from lightlab.render import frames
 from lightlab.render.materials import bsdf_dict, warn_glass_depth

@@ -12,8 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+from scipy.ndimage import binary_dilation, binary_erosion
 
+from lightlab.bop import layout
+from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError
+from lightlab.io.atomic import atomic_write_png, read_png
 
 TITLE_H_PX = 16
 MAX_TILE_W_PX = 320
@@ -59,22 +64,16 @@ def _pick_split(ds, split: str | None) -> str:
         info = ds.lightlab_info() or {}
     except DatasetError:
         info = {}
-    for holder in (info, info.get("lighting") if isinstance(info.get("lighting"), dict) else {}):
-        for key in ("reference_level", "reference"):
-            ref = holder.get(key)
-            if isinstance(ref, str) and f"test_{ref}" in tests:
-                return f"test_{ref}"
+    ref = layout.info_reference_level(info)
+    if isinstance(ref, str) and layout.split_name("test", ref) in tests:
+        return layout.split_name("test", ref)
     return (tests or splits)[0]
 
 
 def _base_image(ds, split: str, sid: int, im_id: int) -> np.ndarray | None:
-    from lightlab.io.atomic import read_png
-
     for kind in ("rgb", "gray"):
         p = ds.image_path(split, sid, im_id, kind)
         if p.is_file():
-            from PIL import Image
-
             with Image.open(p) as im:
                 return np.asarray(im.convert("RGB"))
     p = ds.image_path(split, sid, im_id, "depth")
@@ -99,12 +98,6 @@ def contact_sheet(dataset_root: str | Path, out_png: str | Path, split: str | No
     sheet is ``min(cols, n) * tile_w`` x ``ceil(n / cols) * (tile_h + 16)`` px.
     Returns the PNG path.
     """
-    from PIL import Image, ImageDraw, ImageFont
-    from scipy.ndimage import binary_dilation, binary_erosion
-
-    from lightlab.bop.reader import BopDataset
-    from lightlab.io.atomic import atomic_write_png
-
     if max_images < 1 or cols < 1:
         raise ValueError("max_images and cols must be >= 1")
     ds = BopDataset(dataset_root)
@@ -141,7 +134,7 @@ def contact_sheet(dataset_root: str | Path, out_png: str | Path, split: str | No
     for k, (sid, im_id) in enumerate(items):
         x0 = (k % ncols) * tile_w
         y0 = (k // ncols) * (tile_h + TITLE_H_PX)
-        draw.text((x0 + 3, y0 + 2), f"{split} {sid:06d}/{im_id:06d}", fill=(255, 255, 255), font=font)
+        draw.text((x0 + 3, y0 + 2), f"{split} {layout.scene_dir_name(sid)}/{layout.image_file_name(im_id, '')}", fill=(255, 255, 255), font=font)
         img = first if k == 0 else _base_image(ds, split, sid, im_id)
         if img is None:
             continue
@@ -149,7 +142,7 @@ def contact_sheet(dataset_root: str | Path, out_png: str | Path, split: str | No
         tile = np.asarray(Image.fromarray(img).resize((tile_w, tile_h), Image.BILINEAR)).copy()
         sx, sy = tile_w / w, tile_h / h
         cam = ds.scene_camera(split, sid)[im_id]
-        gts = ds.scene_gt(split, sid).get(im_id, []) if (ds.root / split / f"{sid:06d}" / "scene_gt.json").is_file() else []
+        gts = ds.scene_gt(split, sid).get(im_id, []) if layout.path(ds.root, "scene_gt", split=split, scene_id=sid).is_file() else []
         for gt_id, gt in enumerate(gts):
             color = PALETTE[gt_id % len(PALETTE)]
             mp = ds.mask_path(split, sid, im_id, gt_id, visib=True)

@@ -3,7 +3,7 @@
 It holds only what the evaluator reads (models, cameras, GT, GT info, targets, the
 lightlab sidecars); no images are rendered (``camera.json`` gives the image size), so the
 ``scene_gt_info`` entries are fixed placeholders (visib_fract 0.9). Models, camera, targets
-and ``lightlab_info.json`` are written by the shared :mod:`lightlab.bop.synthetic` /
+and ``lightlab_info.json`` are written by the shared :mod:`lightlab.testing.bop_data` /
 :mod:`lightlab.bop.writer` code.
 """
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lightlab.bop.synthetic import centred_K, mesh_model, write_lightlab_info
+from lightlab.testing.bop_data import centred_K, mesh_model, write_lightlab_info
 from lightlab.bop.writer import write_camera_json, write_models, write_test_targets
 from lightlab.io.atomic import atomic_write_json
 

@@ -1,7 +1,7 @@
 """A tiny synthetic BOP dataset (ray-cast textured cube) for the models' tests and smoke runs.
 
 Not a renderer substitute: it exists so that training/prediction/study code can be exercised
-without Mitsuba. Geometry, GT and writing are :mod:`lightlab.bop.synthetic`'s (exact ray/box
+without Mitsuba. Geometry, GT and writing are :mod:`lightlab.testing.bop_data`'s (exact ray/box
 intersection at OpenCV pixel centres, Z depth in mm, the real BOP writer); this module adds
 only the cube's appearance and the poses. "Light levels" are plain gains on the nominal
 image with clipping at 1.
@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lightlab.bop.gt_info import enumerate_test_targets
-from lightlab.bop.synthetic import (BoxImageGT, SyntheticImage, box_half_mm, box_model, centred_K,
+from lightlab.testing.bop_data import (BoxImageGT, SyntheticImage, box_half_mm, box_model, centred_K,
                                     write_lightlab_info, write_raycast_scene)
 from lightlab.bop.writer import write_camera_json, write_models, write_test_targets
 
@@ -76,5 +76,5 @@ def write_toy_dataset(root: str | Path, rng: np.random.Generator, n_train: int =
     gts, infos = write_splits([f"test_L{lv}" for lv in levels], [GAINS[lv] for lv in levels], test_images, test_bg)
     write_test_targets(root, enumerate_test_targets({0: gts}, {0: infos}))
     write_lightlab_info(root, [{"id": f"L{lv}", "gain": GAINS[lv]} for lv in levels], "L3",
-                        generator="lightlab.models.toydata")
+                        generator="lightlab.testing.toy_pose_data")
     return root

@@ -5,8 +5,8 @@ import pytest
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import ResultsFileError
-from lightlab.eval.results import assign_levels, format_results_row, parse_results_name, read_results_csv
-from lightlab.eval.synthetic import write_synthetic_dataset
+from lightlab.bop.results import assign_levels, format_results_row, parse_results_name, read_results_csv
+from lightlab.testing.eval_data import write_synthetic_dataset
 from lightlab.io.atomic import atomic_write_text
 
 GOOD_R = "1 0 0 0 1 0 0 0 1"

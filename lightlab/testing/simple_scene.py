@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from lightlab.plan.types import (Instance, LightSpec, MaterialSpec, ObjectModel, PartSpec,
+from lightlab.types import (Instance, LightSpec, MaterialSpec, ObjectModel, PartSpec,
                                  SceneSpec, SupportSpec, ViewSpec)
 
 GREY = MaterialSpec(kind="diffuse", name="grey", base_color_rgb=(0.5, 0.5, 0.5))

@@ -38,6 +38,14 @@ class ResultsName:
         return f"{self.split}_{self.split_type}" if self.split_type else self.split
 
 
+@dataclass(frozen=True)
+class ResultsFile:
+    """A results file by path and parsed name, before its rows are read."""
+
+    path: Path
+    name: ResultsName
+
+
 @dataclass
 class Results:
     """Parsed estimates of one file; arrays are aligned, one entry per CSV row.
@@ -207,8 +215,8 @@ def format_results_row(scene_id: int, im_id: int, obj_id: int, score: float, R, 
     return f"{int(scene_id)},{int(im_id)},{int(obj_id)},{float(score):.17g},{r},{t},{float(time_s):.6g}"
 
 
-def assign_levels(results: list[Results], level_splits: list[str]) -> list[str]:
-    """The split folder of each results file; rejects names without a split type when the
+def assign_levels(results: list[ResultsFile | Results], level_splits: list[str]) -> list[str]:
+    """The split folder of each results file (read or not: only ``path`` and ``name`` are used); rejects names without a split type when the
     dataset has several test levels (scene/image ids are identical across levels, so rows
     cannot be assigned), and splits not in the dataset."""
     out, problems = [], []

@@ -11,8 +11,8 @@ The one place for lightlab's synthetic datasets:
   :func:`write_lightlab_info` writes the ``lightlab_info.json`` level table.
 
 :func:`make_box_dataset` is the box dataset of the BOP/viz tests;
-:mod:`lightlab.eval.synthetic` (pose-only, for the evaluator) and
-:mod:`lightlab.models.toydata` (a textured cube, for the models) build theirs
+:mod:`lightlab.testing.eval_data` (pose-only, for the evaluator) and
+:mod:`lightlab.testing.toy_pose_data` (a textured cube, for the models) build theirs
 from the same parts.
 """
 
@@ -28,7 +28,7 @@ from lightlab.bop.gt_info import compute_gt_info, dist_from_depth, enumerate_tes
 from lightlab.bop.writer import SceneWriter, write_camera_json, write_models, write_test_targets
 from lightlab.io.atomic import atomic_write_json
 from lightlab.lighting.photometry import ev100_from_lux
-from lightlab.plan.types import MaterialSpec, ObjectModel, PartSpec
+from lightlab.types import MaterialSpec, ObjectModel, PartSpec
 
 # Corner i of a box has x = +h when bit 0 is set, y when bit 1, z when bit 2.
 _BOX_FACES = np.array([
