@@ -17,12 +17,23 @@ Frames and units (fixed across lightlab):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import ClassVar, Literal, Union
 
 import numpy as np
 
 MaterialKind = Literal["diffuse", "plastic", "conductor", "dielectric", "principled"]
-LightType = Literal["envmap", "sunsky", "point", "spot", "directional", "projector", "area"]
+
+
+def split_name(base_split: str, split_type: str | None) -> str:
+    """A BOP split folder: ``("test", "L3")`` -> ``test_L3``; ``("test", None)`` -> ``test``
+    (bop_toolkit joins split and split type with ``_``; a light level is a split type)."""
+    return base_split if split_type is None else f"{base_split}_{split_type}"
+
+
+def split_parts(split: str) -> tuple[str, str | None]:
+    """Inverse of :func:`split_name`: ``test_L3`` -> ``("test", "L3")``; ``test`` -> ``("test", None)``."""
+    base, sep, split_type = split.partition("_")
+    return base, (split_type if sep else None)
 
 
 @dataclass(frozen=True)
@@ -124,46 +135,133 @@ class SupportSpec:
     material: MaterialSpec
 
 
-@dataclass(frozen=True, eq=False)
-class LightSpec:
-    """One emitter at *unit* strength. Every emitter belongs to a light group;
-    each group is rendered once and scaled afterwards (light transport is linear).
+@dataclass(frozen=True, eq=False, kw_only=True)
+class _Light:
+    """Fields every emitter has. Every emitter belongs to a light group; each group is
+    rendered once at *unit* strength and scaled afterwards (light transport is linear).
+    ``color_rgb`` is linear Rec.709 with luminance 1 (from ``cct_k`` kelvin, or given);
+    strengths use Y = 1 <=> 1 cd/m^2."""
 
-    Unit strength by type (Y = 1 <=> 1 cd/m^2):
-    - ``point``/``spot``: ``intensity_cd`` (on-axis for spot).
-    - ``directional``: ``irradiance_lux`` on a plane facing it; ``direction`` is the
-      direction of travel.
-    - ``envmap``: radiance multiplier ``scale`` on the map (the maps are in cd/m^2).
-    - ``sunsky``: ``scale`` multiplies both sun and sky in cd/m^2 (the 72 910 factor
-      is applied in the renderer); ``sun_direction`` points towards the sun.
-    - ``projector``: ``irradiance_lux`` at 1 m on axis.
-    - ``area``: ``radiance_nit`` of a rectangle of ``size_m`` facing ``target_m``.
-    ``color_rgb`` is linear Rec.709 with luminance 1 (from a CCT or given).
-    """
-
+    type: ClassVar[str]
     name: str
     group: str
-    type: LightType
     color_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    position_m: tuple[float, float, float] | None = None
-    target_m: tuple[float, float, float] | None = None
-    intensity_cd: float = 1.0
-    irradiance_lux: float = 1.0
-    radiance_nit: float = 1.0
-    scale: float = 1.0
-    direction: tuple[float, float, float] | None = None
-    envmap_path: str | None = None
-    envmap_source: str = ""  # "builtin:studio" or "file:<path>", for the record
-    yaw_deg: float = 0.0
-    cutoff_deg: float = 20.0
-    beam_width_deg: float | None = None
-    fov_deg: float = 30.0
-    pattern_path: str | None = None  # projector texture (PNG/EXR), None = uniform
-    size_m: tuple[float, float] = (0.3, 0.3)
-    sun_direction: tuple[float, float, float] | None = None
-    turbidity: float = 3.0
-    ground_albedo: float = 0.3
     cct_k: float | None = None
+
+    def record(self) -> dict:
+        """This emitter's entry in ``scene_light.json`` (fields without a value left out)."""
+        entry = {"name": self.name, "type": self.type, "source": self._record_source(),
+                 "yaw_deg": self._record_yaw_deg(), "position_m": self._record_position_m(),
+                 "cct_k": self.cct_k, "color_rgb": list(self.color_rgb)}
+        return {k: v for k, v in entry.items() if v is not None}
+
+    def _record_source(self) -> str | None:
+        return None
+
+    def _record_yaw_deg(self) -> float | None:
+        return None
+
+    def _record_position_m(self) -> list[float] | None:
+        position = getattr(self, "position_m", None)
+        return list(position) if position else None
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PointLight(_Light):
+    """An isotropic point of ``intensity_cd`` candela at ``position_m``."""
+
+    type: ClassVar[str] = "point"
+    position_m: tuple[float, float, float]
+    intensity_cd: float = 1.0
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class SpotLight(_Light):
+    """A spot at ``position_m`` aimed at ``target_m``: ``intensity_cd`` on axis, falling off
+    from ``beam_width_deg`` (None: Mitsuba's default) to zero at ``cutoff_deg``."""
+
+    type: ClassVar[str] = "spot"
+    position_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+    cutoff_deg: float
+    intensity_cd: float = 1.0
+    beam_width_deg: float | None = None
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class DirectionalLight(_Light):
+    """A distant light (also the recipe's ``sun``): ``irradiance_lux`` on a plane facing it;
+    ``direction`` is the direction of travel (world, need not be normalised)."""
+
+    type: ClassVar[str] = "directional"
+    direction: tuple[float, float, float]
+    irradiance_lux: float = 1.0
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class EnvmapLight(_Light):
+    """An equirectangular environment map (cd/m^2) times ``scale``, Z-up, turned by
+    ``yaw_deg`` about world Z. ``envmap_source`` ("builtin:studio" or "file:<name>") is for
+    the record."""
+
+    type: ClassVar[str] = "envmap"
+    envmap_path: str
+    envmap_source: str = ""
+    yaw_deg: float = 0.0
+    scale: float = 1.0
+
+    def _record_source(self) -> str | None:
+        return self.envmap_source or None
+
+    def _record_yaw_deg(self) -> float | None:
+        return self.yaw_deg
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class SunskyLight(_Light):
+    """Mitsuba's Hosek-Wilkie sun and sky; ``scale`` multiplies both in cd/m^2 (the 72 910
+    factor is applied in the renderer); ``sun_direction`` points towards the sun."""
+
+    type: ClassVar[str] = "sunsky"
+    sun_direction: tuple[float, float, float]
+    turbidity: float
+    ground_albedo: float
+    yaw_deg: float = 0.0
+    scale: float = 1.0
+
+    def _record_yaw_deg(self) -> float | None:
+        return self.yaw_deg
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class ProjectorLight(_Light):
+    """A projector at ``position_m`` aimed at ``target_m``: ``irradiance_lux`` at 1 m on axis,
+    ``fov_deg`` wide, through ``pattern_path`` (PNG/EXR; None = uniform)."""
+
+    type: ClassVar[str] = "projector"
+    position_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+    fov_deg: float
+    irradiance_lux: float = 1.0
+    pattern_path: str | None = None
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class AreaLight(_Light):
+    """A rectangle of ``size_m`` at ``position_m`` facing ``target_m``, emitting
+    ``radiance_nit`` from its front side."""
+
+    type: ClassVar[str] = "area"
+    position_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+    size_m: tuple[float, float]
+    radiance_nit: float = 1.0
+
+
+#: One emitter of a scene: one frozen class per light type.
+LightSpec = Union[PointLight, SpotLight, DirectionalLight, EnvmapLight, SunskyLight, ProjectorLight, AreaLight]
+LIGHT_CLASSES: tuple[type, ...] = (PointLight, SpotLight, DirectionalLight, EnvmapLight, SunskyLight,
+                                   ProjectorLight, AreaLight)
 
 
 @dataclass(frozen=True, eq=False)
@@ -358,4 +456,4 @@ class DatasetPlan:
     def split_names(self, base_split: str) -> list[str]:
         if self.lighting is None:
             return [base_split]
-        return [f"{base_split}_{lv.name}" for lv in self.lighting.levels]
+        return [split_name(base_split, lv.name) for lv in self.lighting.levels]

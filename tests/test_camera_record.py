@@ -11,7 +11,7 @@ from lightlab.camera.stats import image_stats
 from lightlab.lighting.photometry import (
     achieved_lux, check_level, default_ladder, group_targets_lux, mix_groups, solve_group_scales,
 )
-from lightlab.types import ExposureSettings, LightingPlan, LightSpec, SensorSettings
+from lightlab.types import EnvmapLight, ExposureSettings, LightingPlan, PointLight, SensorSettings
 
 TOP_KEYS = {"level", "target_illuminance_lux", "achieved_illuminance_lux", "achieved_error_ev",
             "target_ev100", "achieved_ev100",
@@ -48,8 +48,9 @@ def build_entry(level_name="L2", mode="fixed", seed=77):
     mask = np.zeros((24, 32), bool)
     mask[5:15, 8:20] = True
     stats = image_stats(radiance, cap, {0: mask, 1: np.zeros_like(mask)})
-    lights = {"sky": [LightSpec(name="sky", group="sky", type="envmap", envmap_source="builtin:studio", yaw_deg=30.0)],
-              "lamp": [LightSpec(name="lamp", group="lamp", type="point", position_m=(0.5, 0.2, 1.0), cct_k=3200.0)]}
+    lights = {"sky": [EnvmapLight(name="sky", group="sky", envmap_path="studio.exr", envmap_source="builtin:studio",
+                                  yaw_deg=30.0)],
+              "lamp": [PointLight(name="lamp", group="lamp", position_m=(0.5, 0.2, 1.0), cct_k=3200.0)]}
     groups = {g: group_record(lights[g], roles[g], probe[g], scales[g]) for g in scales}
     render = {"variant": "llvm_ad_rgb", "mitsuba": "3.9.1", "spp": 16, "seed": 5, "max_depth": 12}
     return light_record(level, level.illuminance_lux, got, groups, ex, cap.record(), cap.optics_record(),
@@ -67,8 +68,10 @@ def test_record_fields_and_json():
     assert entry["achieved_error_ev"] == pytest.approx(math.log2(got / 100.0), abs=1e-6)
     assert entry["exposure"]["mode"] == "fixed" and entry["exposure"]["ev100"] == pytest.approx(8.64386)
     assert entry["sensor"]["noise_seed"] == 77 and entry["sensor"]["lambda_shot"] == pytest.approx(1e-4)
-    assert entry["groups"]["lamp"]["cct_k"] == 3200.0 and entry["groups"]["lamp"]["position_m"] == [0.5, 0.2, 1.0]
-    assert entry["groups"]["sky"]["source"] == "builtin:studio" and entry["groups"]["sky"]["yaw_deg"] == 30.0
+    lamp, sky = entry["groups"]["lamp"]["lights"][0], entry["groups"]["sky"]["lights"][0]
+    assert lamp["cct_k"] == 3200.0 and lamp["position_m"] == [0.5, 0.2, 1.0]
+    assert sky["source"] == "builtin:studio" and sky["yaw_deg"] == 30.0
+    assert entry["groups"]["lamp"]["type"] == "point" and entry["groups"]["lamp"]["role"] == "key"
     assert entry["groups"]["lamp"]["scale"] == pytest.approx(100 * 8 / 9 / 1.5, rel=1e-5)
     assert entry["stats"]["objects"]["1"]["key_nit"] is None
     text = json.dumps(entry, allow_nan=False, sort_keys=True)

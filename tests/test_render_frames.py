@@ -7,8 +7,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lightlab.errors import LightlabError
+from lightlab.plan.geometry import canvas_3x_intrinsics
 from lightlab.render import frames
-from lightlab.render.variants import set_variant
+from lightlab.render.backend import set_variant
 
 
 def _mitsuba_dirs_cv(K, W, H, R_w2c, t_w2c, pix):
@@ -83,7 +84,7 @@ def test_pixel_rays_and_3x_canvas():
     # pixel (u=3, v=2): K^-1 [3, 2, 1] = (-0.05, -0.05, 1)
     ref = np.array([-0.05, -0.05, 1.0]) / np.linalg.norm([-0.05, -0.05, 1.0])
     np.testing.assert_allclose(d[2 * W + 3], ref, atol=1e-12)
-    K3 = frames.canvas_3x_intrinsics(K, W, H)
+    K3 = canvas_3x_intrinsics(K, W, H)
     assert K3[0, 2] == 3.5 + 8 and K3[1, 2] == 2.5 + 6
     d3, _ = frames.pixel_rays_world(K3, 3 * W, 3 * H, np.eye(3), np.zeros(3))
     np.testing.assert_allclose(d3[(2 + H) * 3 * W + (3 + W)], ref, atol=1e-12)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from lightlab.io.atomic import atomic_write_png, write_exr_float32
-from lightlab.types import Instance, LightSpec, ProbeSpec, RenderSettings, SceneSpec, SupportSpec
+from lightlab.types import (AreaLight, DirectionalLight, EnvmapLight, Instance, PointLight, ProbeSpec, ProjectorLight,
+                            RenderSettings, SceneSpec, SpotLight, SunskyLight, SupportSpec)
 from lightlab.render.scene import SceneRenderer
 from lightlab.testing.simple_scene import WHITE, box_model, look_at_view, simple_K
 
@@ -29,7 +30,7 @@ def _probe(lights, eye, probe_at=(0.0, 0.0, 0.0), instances=(), support=None, pr
 
 def test_point_100cd_at_2m_is_25_lux():
     # The light sits at the camera, 2 m from the probe along its normal: E = I / d^2.
-    light = LightSpec(name="bulb", group="g", type="point", position_m=(0, -2.0, 0), intensity_cd=100.0)
+    light = PointLight(name="bulb", group="g", position_m=(0, -2.0, 0), intensity_cd=100.0)
     e, _, _ = _probe([light], eye=(0, -2.0, 0))
     assert e == pytest.approx(25.0, rel=0.01)
 
@@ -38,7 +39,7 @@ def test_point_light_obliquity_and_colour():
     # 60 deg off the normal: E = I cos(60) / d^2; a coloured light of luminance 1 gives the same.
     col = (1.677, 0.867, 0.326)  # 3200 K, Y = 1
     d = 1.5
-    light = LightSpec(name="bulb", group="g", type="point", color_rgb=col, intensity_cd=90.0,
+    light = PointLight(name="bulb", group="g", color_rgb=col, intensity_cd=90.0,
                       position_m=(d * math.sin(math.radians(60)), -d * math.cos(math.radians(60)), 0))
     e, _, _ = _probe([light], eye=(0, -1.0, 0))
     y = 0.2126 * col[0] + 0.7152 * col[1] + 0.0722 * col[2]
@@ -46,18 +47,18 @@ def test_point_light_obliquity_and_colour():
 
 
 def test_directional_1000_lux_normal_to_probe():
-    light = LightSpec(name="sun", group="g", type="directional", direction=(0, 1.0, 0),
+    light = DirectionalLight(name="sun", group="g", direction=(0, 1.0, 0),
                       irradiance_lux=1000.0)
     e, _, _ = _probe([light], eye=(0, -1.0, 0))
     assert e == pytest.approx(1000.0, rel=0.01)
 
 
 def test_spot_on_axis_and_outside_cone():
-    light = LightSpec(name="spot", group="g", type="spot", position_m=(0, -2.0, 0),
+    light = SpotLight(name="spot", group="g", position_m=(0, -2.0, 0),
                       target_m=(0, 0, 0), intensity_cd=100.0, cutoff_deg=20.0)
     e, _, _ = _probe([light], eye=(0, -2.0, 0))
     assert e == pytest.approx(25.0, rel=0.01)
-    aside = LightSpec(name="spot", group="g", type="spot", position_m=(0, -2.0, 0),
+    aside = SpotLight(name="spot", group="g", position_m=(0, -2.0, 0),
                       target_m=(2.0, 0, 0), intensity_cd=100.0, cutoff_deg=20.0)
     e2, _, _ = _probe([aside], eye=(0, -2.0, 0))
     assert e2 == 0.0
@@ -67,7 +68,7 @@ def test_envmap_constant_radiance_gives_pi_L(tmp_path):
     L = 3.0
     path = tmp_path / "const.exr"
     write_exr_float32(path, np.full((16, 32, 3), L, dtype=np.float32))
-    light = LightSpec(name="env", group="g", type="envmap", envmap_path=str(path), scale=2.0)
+    light = EnvmapLight(name="env", group="g", envmap_path=str(path), scale=2.0)
     e, _, _ = _probe([light], eye=(0.3, -1.0, 0.5), probe=ProbeSpec(spp=4096))
     assert e == pytest.approx(math.pi * L * 2.0, rel=0.01)
 
@@ -82,7 +83,7 @@ def test_envmap_is_z_up_and_yaw_rotates_about_z(tmp_path):
     top[:16] = 1.0  # upper half of the image = +Y local = +Z world
     path_top = tmp_path / "top.exr"
     write_exr_float32(path_top, top)
-    env = lambda p, yaw: LightSpec(name="env", group="g", type="envmap", envmap_path=str(p), yaw_deg=yaw)
+    env = lambda p, yaw: EnvmapLight(name="env", group="g", envmap_path=str(p), yaw_deg=yaw)
     probe = ProbeSpec(spp=4096)
     up, _, _ = _probe([env(path_top, 0.0)], eye=(0, 0, 1.0), probe=probe)
     down, _, _ = _probe([env(path_top, 0.0)], eye=(0, 0, -1.0), probe=probe)
@@ -97,7 +98,7 @@ def test_envmap_is_z_up_and_yaw_rotates_about_z(tmp_path):
 
 
 def test_projector_lux_at_1m_falls_as_inverse_square():
-    light = LightSpec(name="proj", group="g", type="projector", position_m=(0, -2.0, 0),
+    light = ProjectorLight(name="proj", group="g", position_m=(0, -2.0, 0),
                       target_m=(0, 0, 0), irradiance_lux=50.0, fov_deg=20.0)
     e, _, _ = _probe([light], eye=(0, -2.0, 0))
     assert e == pytest.approx(50.0 / 4.0, rel=0.01)
@@ -107,7 +108,7 @@ def test_projector_pattern_png_is_srgb_decoded(tmp_path):
     # A uniform 8-bit grey pattern of code 128 is sRGB-decoded: ((128/255 + 0.055)/1.055)^2.4.
     path = tmp_path / "grey.png"
     atomic_write_png(path, np.full((8, 8, 3), 128, dtype=np.uint8))
-    light = LightSpec(name="proj", group="g", type="projector", position_m=(0, -1.0, 0),
+    light = ProjectorLight(name="proj", group="g", position_m=(0, -1.0, 0),
                       target_m=(0, 0, 0), irradiance_lux=40.0, fov_deg=20.0, pattern_path=str(path))
     e, _, _ = _probe([light], eye=(0, -2.0, 0))
     assert e == pytest.approx(40.0 * ((128 / 255 + 0.055) / 1.055) ** 2.4, rel=0.01)
@@ -116,7 +117,7 @@ def test_projector_pattern_png_is_srgb_decoded(tmp_path):
 def test_area_light_matches_form_factor():
     # 0.5 m x 0.5 m square of L = 1000 nit, 1 m away on axis, facing the probe.
     L, a, d = 1000.0, 0.25, 1.0
-    light = LightSpec(name="box", group="g", type="area", position_m=(0, -d, 0), target_m=(0, 0, 0),
+    light = AreaLight(name="box", group="g", position_m=(0, -d, 0), target_m=(0, 0, 0),
                       radiance_nit=L, size_m=(2 * a, 2 * a))
     e, _, _ = _probe([light], eye=(0, -2.0, 0.0), probe=ProbeSpec(spp=4096))
     A = B = a / d  # corner form factor of a parallel rectangle, four quarters
@@ -127,13 +128,14 @@ def test_area_light_matches_form_factor():
 
 def test_sunsky_zenith_sun_on_horizontal_probe():
     # Measured in mitsuba.md: the zenith sun gives ~117 klx on a horizontal plane at scale 1.
-    light = LightSpec(name="sky", group="g", type="sunsky", sun_direction=(0, 0, 1.0), scale=1.0)
+    light = SunskyLight(name="sky", group="g", sun_direction=(0, 0, 1.0), turbidity=3.0, ground_albedo=0.3,
+                        scale=1.0)
     e, _, _ = _probe([light], eye=(0, 0, 1.0), probe=ProbeSpec(spp=1024))
     assert e == pytest.approx(117000.0, rel=0.05)
 
 
 def test_hide_objects_and_determinism():
-    light = LightSpec(name="bulb", group="g", type="point", position_m=(0, -2.0, 0), intensity_cd=100.0)
+    light = PointLight(name="bulb", group="g", position_m=(0, -2.0, 0), intensity_cd=100.0)
     blocker = Instance(box_model(0, (0.3, 0.02, 0.3)), np.eye(3), np.array([0, -1.0, 0]))
     e_hidden, r, view = _probe([light], eye=(0, -2.0, 0), instances=[blocker])
     assert e_hidden == pytest.approx(25.0, rel=0.01)
@@ -145,7 +147,7 @@ def test_hide_objects_and_determinism():
 
 def test_support_plane_adds_bounce_light():
     # Probe facing the horizon 5 cm above a white floor lit from above: the floor adds light.
-    light = LightSpec(name="sun", group="g", type="directional", direction=(0, 0, -1.0),
+    light = DirectionalLight(name="sun", group="g", direction=(0, 0, -1.0),
                       irradiance_lux=1000.0)
     none, _, _ = _probe([light], eye=(0, -1.0, 0.05), probe_at=(0, 0, 0.05))
     floor, _, _ = _probe([light], eye=(0, -1.0, 0.05), probe_at=(0, 0, 0.05),

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from lightlab.errors import LightlabError
-from lightlab.types import (Instance, LightSpec, MaterialSpec, ObjectModel, RenderSettings,
-                                 SceneSpec, SupportSpec)
+from lightlab.types import (DirectionalLight, Instance, MaterialSpec, ObjectModel, PointLight, RenderSettings,
+                            SceneSpec, SupportSpec)
 from lightlab.render import materials
-from lightlab.render.scene import SceneRenderer, luminance
+from lightlab.lighting.photometry import luminance_nit as luminance
+from lightlab.render.scene import SceneRenderer
 from lightlab.testing.simple_scene import (WHITE, demo_scene, look_at_view, part_from_trimesh, simple_K,
                                     sphere_model)
-from lightlab.render.variants import set_variant
+from lightlab.render.backend import set_variant
 
 W, H = 64, 48
 SETTINGS = RenderSettings(spp=16, max_depth=6)
@@ -102,7 +103,7 @@ def test_directional_on_white_floor_renders_E_over_pi():
     K = simple_K(W, H, 60.0)
     view = look_at_view(0, (0, 0, 1.0), (0, 0, 0), K, W, H, up=(0, 1, 0))
     scene = SceneSpec(split="test", scene_id=0, instances=(), support=SupportSpec(10.0, one),
-                      lights=(LightSpec(name="s", group="g", type="directional", direction=(0, 0, -1.0),
+                      lights=(DirectionalLight(name="s", group="g", direction=(0, 0, -1.0),
                                         irradiance_lux=float(np.pi)),), views=(view,),
                       probe_position_m=np.zeros(3))
     img = SceneRenderer(scene, RenderSettings(spp=4, max_depth=2, rfilter="box"), "llvm_ad_rgb",
@@ -153,7 +154,7 @@ def test_every_material_loads_and_renders_finite():
                                                                material=m),))
         insts.append(Instance(model, np.eye(3), np.array([0.07 * (i - 4.5), 0, 0.1]), gt_id=i))
     scene = SceneSpec(split="test", scene_id=0, instances=tuple(insts), support=SupportSpec(2.0, WHITE),
-                      lights=(LightSpec(name="p", group="g", type="point", position_m=(0, -0.5, 1.0),
+                      lights=(PointLight(name="p", group="g", position_m=(0, -0.5, 1.0),
                                         intensity_cd=10.0),), views=(view,), probe_position_m=np.zeros(3))
     r = SceneRenderer(scene, RenderSettings(spp=4, max_depth=8), "llvm_ad_rgb", 32, 24)
     img = r.render_group(view, "g")
@@ -167,8 +168,7 @@ def test_glass_depth_warning_does_not_change_settings():
     model = sphere_model(1, 0.05)
     model = dataclasses.replace(model, parts=(dataclasses.replace(model.parts[0], material=glass),))
     scene = SceneSpec(split="test", scene_id=0, instances=(Instance(model, np.eye(3), np.array([0, 0, 0.1]), 0),),
-                      support=None, lights=(LightSpec(name="p", group="g", type="point",
-                                                      position_m=(0, -1, 1)),),
+                      support=None, lights=(PointLight(name="p", group="g", position_m=(0, -1, 1)),),
                       views=(view,), probe_position_m=np.zeros(3))
     with pytest.warns(RuntimeWarning, match="max_depth >= 8"):
         r = SceneRenderer(scene, RenderSettings(spp=2, max_depth=4), "llvm_ad_rgb", 16, 12)

@@ -11,7 +11,7 @@ import warnings
 import pytest
 
 from lightlab.errors import LightlabError
-from lightlab.render import variants
+from lightlab.render import backend, variants
 
 
 @pytest.fixture()
@@ -114,17 +114,17 @@ def test_thread_count():
 
     before = dr.thread_count()
     try:
-        variants.set_thread_count(3)
+        backend.set_thread_count(3)
         assert dr.thread_count() == 3
-        variants.set_thread_count(None)  # leaves it alone
+        backend.set_thread_count(None)  # leaves it alone
         assert dr.thread_count() == 3
         # one drjit thread deadlocks mi.Bitmap's EXR loader (drjit 1.5): 2 is the floor
-        variants.set_thread_count(1)
+        backend.set_thread_count(1)
         assert dr.thread_count() == 2
     finally:
         dr.set_thread_count(before)
     with pytest.raises(LightlabError):
-        variants.set_thread_count(0)
+        backend.set_thread_count(0)
 
 
 @pytest.mark.skipif(variants.nvidia_gpu_visible(), reason="this checks the no-GPU error path")

@@ -13,6 +13,11 @@ from typing import Any
 
 from lightlab.errors import DatasetError
 from lightlab.io.atomic import atomic_write_json, read_json
+from lightlab.types import split_name, split_parts
+
+__all__ = ["PATHS", "path", "scene_dir", "scene_dir_name", "image_file_name", "mask_file_name", "model_file_name",
+           "image_ext", "split_type", "split_name", "write_lightlab_info", "read_lightlab_info", "info_level_lux",
+           "info_reference_level"]
 
 # ---------------------------------------------------------------------- path templates
 PATHS = {
@@ -83,13 +88,8 @@ def image_ext(split: str, kind: str) -> str:
 
 
 def split_type(split: str) -> str | None:
-    """``test_L3`` -> ``L3``; ``test`` -> None (bop_toolkit joins split and type with ``_``)."""
-    return split.split("_", 1)[1] if "_" in split else None
-
-
-def split_name(base_split: str, split_type_name: str | None) -> str:
-    """``("test", "L3")`` -> ``test_L3``; ``("test", None)`` -> ``test``."""
-    return base_split if split_type_name is None else f"{base_split}_{split_type_name}"
+    """``test_L3`` -> ``L3``; ``test`` -> None (see :func:`lightlab.types.split_name`)."""
+    return split_parts(split)[1]
 
 
 # ---------------------------------------------------------------------- lightlab_info.json

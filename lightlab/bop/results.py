@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lightlab.errors import Problem, ResultsFileError
+from lightlab.types import split_name
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 ORTHO_TOL = 1e-6
@@ -35,7 +36,7 @@ class ResultsName:
     @property
     def split_folder(self) -> str:
         """The dataset folder this file refers to, e.g. ``test_L1``."""
-        return f"{self.split}_{self.split_type}" if self.split_type else self.split
+        return split_name(self.split, self.split_type or None)
 
 
 @dataclass(frozen=True)

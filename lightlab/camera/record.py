@@ -51,33 +51,12 @@ def exposure_record(exposure: Exposure) -> dict:
     }
 
 
-def _light_fields(light: LightSpec) -> dict:
-    if light.type in ("envmap",):
-        source = light.envmap_source or (f"file:{light.envmap_path}" if light.envmap_path else "")
-    elif light.type == "sunsky":
-        source = "sunsky"
-    elif light.type == "projector":
-        source = f"file:{light.pattern_path}" if light.pattern_path else "uniform"
-    else:
-        source = None
-    rec = {"type": light.type, "source": source, "yaw_deg": light.yaw_deg if light.type == "envmap" else None,
-           "position_m": list(light.position_m) if light.position_m is not None else None,
-           "cct_k": light.cct_k}
-    return rec
-
-
-def group_record(lights: Sequence[LightSpec], role: str, probe_unit_lux: float, scale: float) -> dict:
-    """One entry of ``groups``: the emitter description (type, source, yaw_deg, position_m,
-    cct_k; a ``lights`` list when the group has several emitters), its role, the unit-scale
-    probe illuminance (lux) and the solved scale."""
-    rec: dict = {"role": role}
-    if len(lights) == 1:
-        rec.update(_light_fields(lights[0]))
-    else:
-        rec["lights"] = [{"name": lt.name, **_light_fields(lt)} for lt in lights]
-    rec["probe_unit_lux"] = probe_unit_lux
-    rec["scale"] = scale
-    return rec
+def group_record(lights: Sequence[LightSpec], role: str | None, probe_unit_lux: float, scale: float) -> dict:
+    """One entry of ``groups``: the type of its (first) emitter, its role (None without a
+    lighting plan), the unit-scale probe illuminance (lux), the solved scale and every
+    emitter's own record (:meth:`lightlab.types.PointLight.record` and siblings)."""
+    return {"type": lights[0].type, "role": role, "probe_unit_lux": probe_unit_lux, "scale": scale,
+            "lights": [light.record() for light in lights]}
 
 
 def light_record(level: LightLevel | None, target_lux: float | None, achieved_lux: float | None,

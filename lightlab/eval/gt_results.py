@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from lightlab.errors import LightlabError
 from lightlab.bop.results import HEADER, format_results_row
 from lightlab.io.atomic import atomic_write_text
+from lightlab.types import split_parts
 
 
 def results_from_gt(ds, split: str, out_dir: str | Path, method: str, rng: np.random.Generator | None = None, *,
@@ -31,8 +32,8 @@ def results_from_gt(ds, split: str, out_dir: str | Path, method: str, rng: np.ra
                             expected="[A-Za-z0-9]+", found=name)
     if (rot_noise_deg or trans_noise_mm or drop_frac) and rng is None:
         raise ValueError("pass a numpy.random.Generator for noise or dropping")
-    split_name, _, split_type = split.partition("_")
-    fname = f"{method}_{name}-{split_name}" + (f"-{split_type}" if split_type else "") + ".csv"
+    base, split_type = split_parts(split)
+    fname = f"{method}_{name}-{base}" + (f"-{split_type}" if split_type else "") + ".csv"
     lines = [HEADER]
     for tg in ds.test_targets():
         gts = ds.scene_gt(split, tg["scene_id"])[tg["im_id"]]

@@ -11,8 +11,17 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, ImageDraw
 
 from lightlab import types as T
+from lightlab.camera.develop import develop_levels
+from lightlab.camera.exposure import fixed_exposure
+from lightlab.io.atomic import atomic_write_png
+from lightlab.pipeline.unit import render_view_inputs
+from lightlab.plan.build import plan_from_file
+from lightlab.render.backend import set_variant
+from lightlab.render.scene import SceneRenderer
+from lightlab.render.variants import resolve_variant
 
 
 def scale_view(view: T.ViewSpec, width: int) -> T.ViewSpec:
@@ -31,15 +40,6 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
             overrides: dict | None = None) -> Path:
     """Render ``views`` views of the first scene at ``spp`` and ``width`` px and
     write the level-by-view contact sheet; returns the PNG path."""
-    from PIL import Image, ImageDraw
-
-    from lightlab.camera.exposure import fixed_exposure
-    from lightlab.pipeline.unit import develop_levels, render_view_inputs
-    from lightlab.plan.build import plan_from_file
-    from lightlab.render.scene import SceneRenderer
-    from lightlab.render.variants import resolve_variant, set_variant
-    from lightlab.io.atomic import atomic_write_png
-
     plan = plan_from_file(recipe_path, dict(overrides or {}, **{"render.spp": spp}))
     scene = plan.scenes[0]
     vs = [scale_view(v, width) for v in scene.views[:views]]
@@ -59,12 +59,12 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     for view in vs:
         vi = render_view_inputs(plan, scene, view, renderer)
         tiles, row_labels = [], []
-        for level, _rad, cap, stats, record, _err in develop_levels(loose, scene, view, vi.images, vi.unit_lux,
-                                                                     vi.check_lux, vi.masks_visib, fixed, {}):
-            tiles.append(cap.rgb8)
-            name = level.name if level else "abs"
-            row_labels.append(f"{name} {record['achieved_illuminance_lux']:.3g} lx  "
-                              f"clip {100 * (stats.get('clip_frac') or 0):.1f}%")
+        for image in develop_levels(loose, scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
+                                    fixed, {}):
+            tiles.append(image.capture.rgb8)
+            name = image.level.name if image.level else "abs"
+            row_labels.append(f"{name} {image.light_record['achieved_illuminance_lux']:.3g} lx  "
+                              f"clip {100 * (image.stats.get('clip_frac') or 0):.1f}%")
         rows.append(tiles)
         labels.append(row_labels)
     n_rows, n_cols = len(rows), len(rows[0])

@@ -20,17 +20,30 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import pickle
 import platform
+import queue as queue_mod
 import shutil
 import time
 from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import yaml
+
 from lightlab import __version__
+from lightlab import types as T
+from lightlab.bop import layout
+from lightlab.bop.gt_info import enumerate_test_targets
+from lightlab.bop.reader import BopDataset
+from lightlab.bop.writer import write_camera_json, write_models, write_test_targets
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
-from lightlab import types as T
+from lightlab.pipeline.progress import ProgressReporter
+from lightlab.pipeline.unit import render_unit
+from lightlab.plan.build import plan_from_file
+from lightlab.render.backend import set_thread_count, set_variant
+from lightlab.render.variants import resolve_variant
 
 STATE_DIR = ".lightlab"
 
@@ -59,7 +72,7 @@ def plan_hash(plan: T.DatasetPlan) -> str:
 
 
 def _marker(root: Path, scene: T.SceneSpec) -> Path:
-    return root / STATE_DIR / "done" / f"{scene.split}_{scene.scene_id:06d}.json"
+    return root / STATE_DIR / "done" / f"{scene.split}_{layout.scene_dir_name(scene.scene_id)}.json"
 
 
 def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | None = None) -> list[T.SceneSpec]:
@@ -105,19 +118,16 @@ def _prepare_root(plan: T.DatasetPlan, root: Path, overwrite: bool) -> None:
 
 
 def _write_root_files(plan: T.DatasetPlan, root: Path) -> None:
-    from lightlab.bop.writer import write_camera_json, write_models
-
     write_camera_json(root, plan.K, plan.width, plan.height, plan.output.depth_scale)
     write_models(root, list(plan.models))
     lines = [f"# {plan.name}", "", "Rendered by lightlab from `{}`.".format(Path(plan.recipe_path).name), "",
              "Objects:"]
-    lines += [f"- obj_{m.obj_id:06d}: {m.name} ({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
+    lines += [f"- {Path(layout.model_file_name(m.obj_id)).stem}: {m.name} ({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
     if plan.lighting is not None:
         lines += ["", "Light levels (illuminance at the objects):"]
         lines += [f"- {lv.name}: {lv.illuminance_lux:g} lux (EV100 {lv.ev100:.2f})" for lv in plan.lighting.levels]
     atomic_write_text(root / "dataset_info.md", "\n".join(lines) + "\n")
     # the recipe exactly as given, beside the data it produced
-    import yaml
     atomic_write_text(root / "recipe.yaml", yaml.safe_dump(plan.recipe_given, sort_keys=False))
 
 
@@ -135,17 +145,13 @@ def _manifest(root: Path) -> dict:
     files = {}
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root).as_posix()
-        if p.is_file() and not rel.startswith(STATE_DIR) and rel not in ("lightlab_info.json", "lightlab_run.json"):
+        if p.is_file() and not rel.startswith(STATE_DIR) and rel not in (layout.LIGHTLAB_INFO, layout.LIGHTLAB_RUN):
             files[rel] = file_sha256(p)
     return files
 
 
 def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneSpec]) -> None:
     """Write the dataset-level files once every unit of ``units`` is done."""
-    from lightlab.bop.gt_info import enumerate_test_targets
-    from lightlab.bop.reader import BopDataset
-    from lightlab.bop.writer import write_test_targets
-
     ds = BopDataset(root)
     split = _targets_split(plan, units)
     scene_ids = [sid for sid in ds.scene_ids(split)] if split in ds.splits() else []
@@ -179,7 +185,7 @@ def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneS
         "images_per_split": sum(len(s.views) for s in units),
     }
     info["manifest_sha256"] = _manifest(root)
-    atomic_write_json(root / "lightlab_info.json", info, pretty=True)
+    layout.write_lightlab_info(root, info)
 
 
 def _targets_split(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> str:
@@ -195,10 +201,6 @@ _WORKER: dict = {}
 
 
 def _worker_init(plan_bytes: bytes, variant: str, threads: int, queue) -> None:
-    import pickle
-
-    from lightlab.render.variants import set_thread_count, set_variant
-
     _WORKER["plan"] = pickle.loads(plan_bytes)
     _WORKER["variant"] = variant
     _WORKER["queue"] = queue
@@ -207,8 +209,6 @@ def _worker_init(plan_bytes: bytes, variant: str, threads: int, queue) -> None:
 
 
 def _worker_run(index: int, root: str):
-    from lightlab.pipeline.unit import render_unit
-
     plan = _WORKER["plan"]
     scene = plan.scenes[index]
     q = _WORKER["queue"]
@@ -223,8 +223,6 @@ def _write_marker(root: Path, scene: T.SceneSpec, res) -> None:
 
 
 def _drain(queue, reporter) -> None:
-    import queue as queue_mod
-
     while True:
         try:
             reporter.advance(queue.get_nowait())
@@ -253,11 +251,6 @@ class RunSummary:
 def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int = 1, shard: Shard | None = None,
                 limit: int | None = None, overwrite: bool = False, progress: bool = True) -> RunSummary:
     """Render (or resume) ``plan`` into ``out_dir``; see the module docstring."""
-    import pickle
-
-    from lightlab.pipeline.progress import ProgressReporter
-    from lightlab.render.variants import resolve_variant, set_variant
-
     root = Path(out_dir)
     t_start = time.perf_counter()
     choice = resolve_variant(plan.render.variant)
@@ -279,7 +272,6 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
     with reporter:
         if workers <= 1 or len(todo) <= 1:
             set_variant(variant)
-            from lightlab.pipeline.unit import render_unit
             for scene in todo:
                 res = render_unit(plan, scene, root, variant, on_image=reporter.advance)
                 _write_marker(root, scene, res)
@@ -334,7 +326,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
 
 
 def _append_run_record(root: Path, summary: RunSummary, workers: int, shard: Shard | None) -> None:
-    path = root / "lightlab_run.json"
+    path = root / layout.LIGHTLAB_RUN
     runs = read_json(path).get("runs", []) if path.exists() else []
     runs.append({"finished_unix": round(time.time(), 3), "host": platform.node(), "workers": workers,
                  "shard": f"{shard.index}/{shard.count}" if shard else None, "variant": summary.variant,
@@ -346,8 +338,6 @@ def _append_run_record(root: Path, summary: RunSummary, workers: int, shard: Sha
 
 def render_recipe(recipe_path: str, out_dir: str, overrides: dict | None = None, **kwargs) -> Path:
     """Plan and render a recipe file; returns the dataset root (see render_plan)."""
-    from lightlab.plan.build import plan_from_file
-
     plan = plan_from_file(recipe_path, overrides)
     kwargs.setdefault("progress", False)
     summary = render_plan(plan, out_dir, **kwargs)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from lightlab import types as T
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
 from lightlab.plan.views import shell_direction
 from lightlab.recipe.load import load_recipe, recipe_line_index, yaml_path
-from lightlab.recipe.schema import ROLES, LightConfig, Recipe
+from lightlab.recipe.schema import ABSOLUTE_STRENGTH_KEY, ROLES, LightConfig, Recipe
 
 class _Ctx:
     """Carries the recipe file and its line index so errors can be located."""
@@ -144,12 +145,10 @@ def _levels(ctx: _Ctx, recipe: Recipe) -> T.LightingPlan | None:
 
 
 def _check_absolute_strengths(ctx: _Ctx, recipe: Recipe) -> None:
-    need = {"point": "intensity_cd", "spot": "intensity_cd", "sun": "irradiance_lux",
-            "directional": "irradiance_lux", "projector": "irradiance_lux", "area": "radiance_nit"}
     for gname, group in recipe.lighting.groups.items():
         for i, light in enumerate(group.lights):
-            key = need.get(light.type)
-            if key and getattr(light, key) is None:
+            key = ABSOLUTE_STRENGTH_KEY[light.type]
+            if key != "scale" and getattr(light, key) is None:  # a map's scale defaults to 1
                 raise ctx.error(("lighting", "groups", gname, "lights", i, key),
                                 f"with `levels: null` lights render at absolute strength, so a {light.type} "
                                 f"light needs `{key}`", expected=f"{key}: <number>")
@@ -201,8 +200,74 @@ def _unit_color(light: LightConfig, rng: np.random.Generator) -> tuple[tuple[flo
     return tuple(float(c) for c in rgb), cct
 
 
+@dataclass(frozen=True)
+class _LightDraw:
+    """What every light draws from the unit's generator, whatever its type (the draws are
+    made in this order for every light, so streams never depend on light types)."""
+
+    common: dict  # name, group, color_rgb, cct_k
+    yaw_deg: float
+    towards: np.ndarray  # unit vector from the objects towards the light
+    position_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+
+
+def _strength(lc: LightConfig, absolute: bool) -> float:
+    """Unit strength (1) for calibrated levels, else the recipe's absolute strength."""
+    key = ABSOLUTE_STRENGTH_KEY[lc.type]
+    return (getattr(lc, key) or 1.0) if absolute else 1.0
+
+
+def _envmap_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.EnvmapLight:
+    key = (loc, "envmap")
+    if key not in resolved:
+        resolved[key] = _resolve_envmap(ctx, loc, lc)
+    path, source = resolved[key]
+    return T.EnvmapLight(envmap_path=path, envmap_source=source, yaw_deg=d.yaw_deg,
+                         scale=_strength(lc, absolute), **d.common)
+
+
+def _sunsky_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.SunskyLight:
+    return T.SunskyLight(sun_direction=tuple(d.towards), yaw_deg=d.yaw_deg, turbidity=lc.turbidity,
+                         ground_albedo=lc.ground_albedo, scale=_strength(lc, absolute), **d.common)
+
+
+def _directional_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.DirectionalLight:
+    return T.DirectionalLight(direction=tuple(-d.towards), irradiance_lux=_strength(lc, absolute), **d.common)
+
+
+def _point_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.PointLight:
+    return T.PointLight(position_m=d.position_m, intensity_cd=_strength(lc, absolute), **d.common)
+
+
+def _spot_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.SpotLight:
+    return T.SpotLight(position_m=d.position_m, target_m=d.target_m, intensity_cd=_strength(lc, absolute),
+                       cutoff_deg=lc.cutoff_deg, beam_width_deg=lc.beam_width_deg, **d.common)
+
+
+def _projector_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.ProjectorLight:
+    key = (loc, "pattern")
+    if key not in resolved:
+        resolved[key] = _resolve_pattern(ctx, loc, lc)
+    return T.ProjectorLight(position_m=d.position_m, target_m=d.target_m, irradiance_lux=_strength(lc, absolute),
+                            fov_deg=lc.fov_deg, pattern_path=resolved[key], **d.common)
+
+
+def _area_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.AreaLight:
+    return T.AreaLight(position_m=d.position_m, target_m=d.target_m, radiance_nit=_strength(lc, absolute),
+                       size_m=tuple(lc.size_m), **d.common)
+
+
+# Recipe light type -> plan light. ``sun`` is a directional light drawn like the others.
+_LIGHT_BUILDERS = {"envmap": _envmap_light, "sunsky": _sunsky_light, "sun": _directional_light,
+                   "directional": _directional_light, "point": _point_light, "spot": _spot_light,
+                   "projector": _projector_light, "area": _area_light}
+
+
 def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.random.Generator,
                       absolute: bool, resolved: dict) -> tuple[T.LightSpec, ...]:
+    """Every light of the recipe for one scene, placed around ``target_m`` (m) with draws
+    from the unit's ``rng``; ``resolved`` caches file look-ups across scenes."""
     lights = []
     for gname, group in recipe.lighting.groups.items():
         for i, lc in enumerate(group.lights):
@@ -213,41 +278,10 @@ def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.r
             elev = draw_uniform(rng, lc.elevation_deg)
             azim = draw_uniform(rng, lc.azimuth_deg)
             towards = shell_direction(elev, azim)
-            position = target_m + dist * towards
-            name = f"{gname}{i}"
-            common = dict(name=name, group=gname, color_rgb=color, cct_k=cct)
-            if lc.type == "envmap":
-                key = (gname, i, "envmap")
-                if key not in resolved:
-                    resolved[key] = _resolve_envmap(ctx, loc, lc)
-                path, source = resolved[key]
-                spec = T.LightSpec(type="envmap", envmap_path=path, envmap_source=source, yaw_deg=yaw,
-                                   scale=(lc.scale or 1.0) if absolute else 1.0, **common)
-            elif lc.type == "sunsky":
-                spec = T.LightSpec(type="sunsky", sun_direction=tuple(towards), yaw_deg=yaw,
-                                   turbidity=lc.turbidity, ground_albedo=lc.ground_albedo,
-                                   scale=(lc.scale or 1.0) if absolute else 1.0, **common)
-            elif lc.type in ("sun", "directional"):
-                spec = T.LightSpec(type="directional", direction=tuple(-towards),
-                                   irradiance_lux=(lc.irradiance_lux or 1.0) if absolute else 1.0, **common)
-            elif lc.type in ("point", "spot"):
-                spec = T.LightSpec(type=lc.type, position_m=tuple(position), target_m=tuple(target_m),
-                                   intensity_cd=(lc.intensity_cd or 1.0) if absolute else 1.0,
-                                   cutoff_deg=lc.cutoff_deg, beam_width_deg=lc.beam_width_deg, **common)
-            elif lc.type == "projector":
-                key = (gname, i, "pattern")
-                if key not in resolved:
-                    resolved[key] = _resolve_pattern(ctx, loc, lc)
-                spec = T.LightSpec(type="projector", position_m=tuple(position), target_m=tuple(target_m),
-                                   irradiance_lux=(lc.irradiance_lux or 1.0) if absolute else 1.0,
-                                   fov_deg=lc.fov_deg, pattern_path=resolved[key], **common)
-            elif lc.type == "area":
-                spec = T.LightSpec(type="area", position_m=tuple(position), target_m=tuple(target_m),
-                                   radiance_nit=(lc.radiance_nit or 1.0) if absolute else 1.0,
-                                   size_m=tuple(lc.size_m), **common)
-            else:  # pragma: no cover - the schema forbids it
-                raise ctx.error(loc + ("type",), f"unsupported light type {lc.type}")
-            lights.append(spec)
+            draw = _LightDraw(common=dict(name=f"{gname}{i}", group=gname, color_rgb=color, cct_k=cct),
+                              yaw_deg=yaw, towards=towards, position_m=tuple(target_m + dist * towards),
+                              target_m=tuple(target_m))
+            lights.append(_LIGHT_BUILDERS[lc.type](ctx, loc, lc, draw, absolute, resolved))
     return tuple(lights)
 
 

@@ -202,3 +202,12 @@ def pose_m2c(R_w2c, t_w2c_m, R_m2w, t_m2w_m) -> tuple[np.ndarray, np.ndarray]:
     """
     R, t_m = compose(R_w2c, t_w2c_m, R_m2w, t_m2w_m)
     return R, t_m * 1000.0
+
+
+def canvas_3x_intrinsics(K: np.ndarray, width: int, height: int) -> np.ndarray:
+    """K' (px) of the 3W x 3H canvas centred on the W x H image, on which BOP computes
+    ``px_count_all`` and ``bbox_obj``: the principal point moves by (W, H)."""
+    K3 = np.array(K, dtype=np.float64, copy=True)
+    K3[0, 2] += width
+    K3[1, 2] += height
+    return K3

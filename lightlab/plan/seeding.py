@@ -1,8 +1,11 @@
-"""One seeded generator per work unit.
+"""Every seed lightlab derives, in one place.
 
-A unit's generator depends only on the recipe seed, the split name and the
-scene id -- never on the order in which units run -- so any shard, worker count
-or resume renders identical bytes.
+A unit's generator depends only on the recipe seed, the split name and the scene id --
+never on the order in which units run -- so any shard, worker count or resume renders
+identical bytes. Everything else is derived from seeds the plan already holds (a view's
+render and noise seeds, the recipe seed, a model unit's training seed), each with its own
+fixed salt, so adding draws to one stream never shifts another. The salts are part of the
+output bytes: changing one changes every dataset or model that uses it.
 """
 
 from __future__ import annotations
@@ -11,13 +14,22 @@ import zlib
 
 import numpy as np
 
+# The scene stream of a work unit: layout, lights and views.
+_SCENE_STREAM = zlib.crc32(b"scene")
+# Salt of the probe's sampler seed (a prime, so it never coincides with an im_id).
+_PROBE_SALT = 7919
+# Salt of the sensor's fixed pattern (PRNU): ASCII "PRNU".
+_PRNU_SALT = 0x5052_4E55
+# Numpy/torch sub-stream of a model unit's seed for the refiner phase.
+REFINER_STREAM = 0x5EF
+# Multiplier that spreads (scene_id, im_id) over a per-image seed (a prime > any im_id).
+_IMAGE_STRIDE = 1000003
 
-def unit_rng(recipe_seed: int, split: str, scene_id: int, stream: str = "scene") -> np.random.Generator:
-    """Generator for one work unit; ``stream`` separates independent uses
-    (``scene`` for layout and views, ``sensor`` for noise) so adding draws to one
-    never shifts the other."""
+
+def unit_rng(recipe_seed: int, split: str, scene_id: int) -> np.random.Generator:
+    """Generator of one work unit (scene ``scene_id`` of ``split``): layout, lights, views."""
     seq = np.random.SeedSequence([int(recipe_seed) % (2**63), zlib.crc32(split.encode()),
-                                  int(scene_id), zlib.crc32(stream.encode())])
+                                  int(scene_id), _SCENE_STREAM])
     return np.random.default_rng(seq)
 
 
@@ -32,3 +44,28 @@ def draw_uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
     lo, hi = float(lo_hi[0]), float(lo_hi[1])
     u = float(rng.random())
     return lo + (hi - lo) * u
+
+
+def probe_seed(render_seed: int, im_id: int) -> int:
+    """The calibration probe's sampler seed (< 2**32) for a view, independent of its render seed."""
+    return int(np.random.SeedSequence([render_seed, im_id, _PROBE_SALT]).generate_state(1)[0])
+
+
+def level_noise_rng(noise_seed: int, level_index: int) -> np.random.Generator:
+    """Sensor-noise generator of one view at light level number ``level_index``."""
+    return np.random.default_rng(np.random.SeedSequence([noise_seed, level_index]))
+
+
+def prnu_rng(recipe_seed: int) -> np.random.Generator:
+    """Generator of the sensor's fixed PRNU pattern: one camera per dataset (recipe seed)."""
+    return np.random.default_rng(np.random.SeedSequence([recipe_seed % (2**63), _PRNU_SALT]))
+
+
+def refiner_seed_sequence(train_seed: int) -> np.random.SeedSequence:
+    """The refiner phase's own stream of a model unit's training seed."""
+    return np.random.SeedSequence([train_seed, REFINER_STREAM])
+
+
+def image_rng(scene_id: int, im_id: int) -> np.random.Generator:
+    """A generator fixed per image (e.g. the RGB-D model's point sample at prediction)."""
+    return np.random.default_rng(_IMAGE_STRIDE * scene_id + im_id)

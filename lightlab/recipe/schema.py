@@ -195,7 +195,10 @@ class CameraConfig(_Strict):
         return self
 
 
-LIGHT_TYPES = ("envmap", "sunsky", "sun", "point", "spot", "directional", "projector", "area")
+# The recipe key that gives each light type's strength when `levels: null` (absolute mode).
+ABSOLUTE_STRENGTH_KEY = {"envmap": "scale", "sunsky": "scale", "point": "intensity_cd", "spot": "intensity_cd",
+                         "sun": "irradiance_lux", "directional": "irradiance_lux", "projector": "irradiance_lux",
+                         "area": "radiance_nit"}
 
 
 class LightConfig(_WithRanges):

@@ -1,8 +1,12 @@
-"""Mitsuba 3 backend. Mitsuba/drjit are imported lazily (only once a variant is chosen),
-so importing this package never touches a JIT backend before the variant probe."""
+"""Mitsuba 3 backend: the only package that imports Mitsuba and drjit.
 
-from lightlab.render.scene import GroundTruth, SceneRenderer, luminance
-from lightlab.render.variants import VariantChoice, resolve_variant, set_thread_count, set_variant
+- :mod:`.variants`: choosing a variant (JIT variants probed in a child process); it does not
+  import Mitsuba, so choosing never touches a JIT backend before the probe says it is safe.
+- :mod:`.frames`: the OpenCV <-> Mitsuba camera conversion and world-frame helpers.
+- :mod:`.materials`: MaterialSpec -> BSDF dicts.
+- :mod:`.emitters`: plan lights -> emitter dicts (one builder per light class).
+- :mod:`.scene`: :class:`~lightlab.render.scene.SceneRenderer` (scene building, light-group renders).
+- :mod:`.raycast`: pixel-centre ground truth; :mod:`.probe`: the calibration probe.
 
-__all__ = ["GroundTruth", "SceneRenderer", "VariantChoice", "luminance", "resolve_variant",
-           "set_thread_count", "set_variant"]
+Submodules are imported by their users, so that importing this package imports no Mitsuba.
+"""

@@ -10,13 +10,14 @@
   positive offset moves the principal point towards smaller u/v:
   ``cx = W/2 - 0.5 - ppx * W`` and ``cy = H/2 - 0.5 - ppy * H``.
 
-Pure numpy except :func:`to_mitsuba_transform`, which imports Mitsuba lazily.
+Pure numpy except :func:`to_mitsuba_transform` (a variant must be set before it is called).
 """
 
 from __future__ import annotations
 
 import math
 
+import mitsuba as mi
 import numpy as np
 
 from lightlab.errors import LightlabError
@@ -98,15 +99,14 @@ def perspective_params(K: np.ndarray, width: int, height: int, R_w2c: np.ndarray
 
 def to_mitsuba_transform(M: np.ndarray):
     """A 4x4 ndarray as ``mi.ScalarTransform4f`` (a variant must be set)."""
-    import mitsuba as mi
-
     return mi.ScalarTransform4f(np.asarray(M, dtype=np.float64).tolist())
 
 
 def perspective_sensor_dict(K: np.ndarray, width: int, height: int, R_w2c: np.ndarray,
-                            t_w2c_m: np.ndarray, *, spp: int = 16, rfilter: str = "gaussian",
+                            t_w2c_m: np.ndarray, *, spp: int, rfilter: str,
                             near_clip_m: float = 0.001, far_clip_m: float = 1000.0) -> dict:
-    """Mitsuba ``perspective`` sensor dict (float32 RGB ``hdrfilm``, ``independent`` sampler)."""
+    """Mitsuba ``perspective`` sensor dict (float32 RGB ``hdrfilm``, ``independent`` sampler);
+    ``spp`` and ``rfilter`` come from the plan's :class:`~lightlab.types.RenderSettings`."""
     p = perspective_params(K, width, height, R_w2c, t_w2c_m)
     if rfilter not in ("box", "gaussian"):
         raise LightlabError("unsupported reconstruction filter", where="render.rfilter",
@@ -175,9 +175,29 @@ def projected_bbox_px(points_w: np.ndarray, K: np.ndarray, width: int, height: i
     return (u0, u1, v0, v1)
 
 
-def canvas_3x_intrinsics(K: np.ndarray, width: int, height: int) -> np.ndarray:
-    """K' of the 3x canvas (3W x 3H) centred on the image: cx' = cx + W, cy' = cy + H."""
-    K3 = np.array(K, dtype=np.float64, copy=True)
-    K3[0, 2] += width
-    K3[1, 2] += height
-    return K3
+def unit_vector(v, where: str) -> np.ndarray:
+    """``v`` (3,) normalised; LightlabError naming ``where`` for a zero or non-finite vector."""
+    a = np.asarray(v, dtype=np.float64).reshape(3)
+    n = float(np.linalg.norm(a))
+    if not n > 0 or not np.isfinite(n):
+        raise LightlabError("direction must be a non-zero finite 3-vector", where=where,
+                            expected="(x, y, z) with |v| > 0", found=str(list(a)))
+    return a / n
+
+
+def look_at_matrix(origin, target, where: str) -> np.ndarray:
+    """4x4 local-to-world (m) with local +Z towards ``target`` (Mitsuba's look_at convention)."""
+    o = np.asarray(origin, dtype=np.float64).reshape(3)
+    z = unit_vector(np.asarray(target, dtype=np.float64) - o, where)
+    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.999 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = x, y, z, o
+    return M
+
+
+def scale_matrix(sx: float, sy: float, sz: float) -> np.ndarray:
+    """4x4 axis scaling."""
+    return np.diag([sx, sy, sz, 1.0])

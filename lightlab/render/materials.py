@@ -11,7 +11,8 @@ from lightlab.types import MaterialSpec
 MIN_GLASS_DEPTH = 8
 
 
-def _rgb(v) -> dict:
+def rgb_value(v) -> dict:
+    """A Mitsuba ``rgb`` texture value from three floats (linear)."""
     return {"type": "rgb", "value": [float(x) for x in v]}
 
 
@@ -30,10 +31,10 @@ def bsdf_dict(m: MaterialSpec) -> dict:
     one-sided because its orientation defines inside/outside.
     """
     if m.kind == "diffuse":
-        return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": _rgb(m.base_color_rgb)}}
+        return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": rgb_value(m.base_color_rgb)}}
     if m.kind == "plastic":
         alpha = _check_alpha(m, m.alpha, "alpha")
-        inner = {"diffuse_reflectance": _rgb(m.base_color_rgb), "int_ior": float(m.ior)}
+        inner = {"diffuse_reflectance": rgb_value(m.base_color_rgb), "int_ior": float(m.ior)}
         if alpha == 0.0:
             inner["type"] = "plastic"
         else:
@@ -48,8 +49,8 @@ def bsdf_dict(m: MaterialSpec) -> dict:
         if m.conductor is not None:
             inner["material"] = m.conductor
         elif m.eta_rgb is not None and m.k_rgb is not None:
-            inner["eta"] = _rgb(m.eta_rgb)
-            inner["k"] = _rgb(m.k_rgb)
+            inner["eta"] = rgb_value(m.eta_rgb)
+            inner["k"] = rgb_value(m.k_rgb)
         elif m.eta_rgb is not None or m.k_rgb is not None:
             raise LightlabError("explicit conductor needs both eta_rgb and k_rgb",
                                 where=f"material {m.name!r}", expected="eta_rgb and k_rgb",
@@ -80,7 +81,7 @@ def bsdf_dict(m: MaterialSpec) -> dict:
         return {"type": "roughdielectric", "distribution": "ggx", "alpha": alpha,
                 "int_ior": float(m.ior), "ext_ior": "air"}
     if m.kind == "principled":
-        return {"type": "principled", "base_color": _rgb(m.base_color_rgb),
+        return {"type": "principled", "base_color": rgb_value(m.base_color_rgb),
                 "roughness": float(m.roughness), "metallic": float(m.metallic),
                 "specular": float(m.specular)}
     raise LightlabError("unknown material kind", where=f"material {m.name!r}.kind",

@@ -259,25 +259,3 @@ def known_variants() -> list[str]:
             if m:
                 names.add(m.group(1))
     return sorted(names)
-
-
-def set_variant(variant: str) -> None:
-    """Activate ``variant`` in this process (cheap if it is already active)."""
-    import mitsuba as mi
-
-    if mi.variant() != variant:
-        mi.set_variant(variant)
-
-
-def set_thread_count(n: int | None) -> None:
-    """Limit Dr.Jit's CPU worker threads (for ``--workers`` runs); None leaves the default."""
-    if n is None:
-        return
-    if n < 1:
-        raise LightlabError("thread count must be >= 1", where="workers", expected=">= 1",
-                            found=str(n))
-    import drjit as dr
-
-    if hasattr(dr, "set_thread_count"):
-        # drjit 1.5: with one thread, mi.Bitmap's EXR loader waits forever on the pool
-        dr.set_thread_count(max(2, int(n)))

@@ -23,11 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from lightlab.bop import layout
 from lightlab.bop.gt_info import compute_gt_info, dist_from_depth, enumerate_test_targets, quantize_depth
 from lightlab.bop.writer import SceneWriter, write_camera_json, write_models, write_test_targets
-from lightlab.io.atomic import atomic_write_json
 from lightlab.lighting.photometry import ev100_from_lux
+from lightlab.plan.geometry import canvas_3x_intrinsics
 from lightlab.types import MaterialSpec, ObjectModel, PartSpec
 
 # Corner i of a box has x = +h when bit 0 is set, y when bit 1, z when bit 2.
@@ -107,14 +109,6 @@ def box_depth_mm(K: np.ndarray, width: int, height: int, R_m2c: np.ndarray, t_m2
     return raycast_box(K, width, height, R_m2c, t_m2c_mm, half_size_mm)[0]
 
 
-def canvas_3x_K(K: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Intrinsics of the 3W x 3H canvas: the principal point moves by (W, H)."""
-    K3 = np.array(K, dtype=np.float64)
-    K3[0, 2] += width
-    K3[1, 2] += height
-    return K3
-
-
 @dataclass(frozen=True)
 class BoxImageGT:
     """Ground truth of one ray-cast image (boxes only), ready for :meth:`SceneWriter.add_image`.
@@ -138,7 +132,7 @@ def raycast_boxes_gt(K: np.ndarray, width: int, height: int,
     sizes ``half_mm_by_id`` (mm), each also ray-cast alone on the 3x canvas. Pixels that no
     box covers get ``background_mm`` Z-depth (0 = no depth; > 0 a fronto-parallel back wall).
     ``depth_scale``: mm per PNG unit; ``delta_mm``: visibility tolerance."""
-    K3 = canvas_3x_K(K, width, height)
+    K3 = canvas_3x_intrinsics(K, width, height)
     zs, points, dist3 = [], [], []
     for obj_id, R, t in poses:
         half = half_mm_by_id[obj_id]
@@ -165,8 +159,7 @@ def write_lightlab_info(root: str | Path, levels: Sequence[Mapping], reference_l
         if row.get("lux") is not None:
             row["ev100"] = float(ev100_from_lux(row["lux"]))
         rows.append(row)
-    return atomic_write_json(Path(root) / "lightlab_info.json",
-                             {**extra, "levels": rows, "reference_level": reference_level}, pretty=True)
+    return layout.write_lightlab_info(root, {**extra, "levels": rows, "reference_level": reference_level})
 
 
 @dataclass(frozen=True)
@@ -191,7 +184,7 @@ def write_raycast_scene(root: str | Path, splits: Sequence[str], scene_id: int, 
     :func:`lightlab.bop.gt_info.enumerate_test_targets`.
     """
     root = Path(root)
-    writers = [SceneWriter(root, split, scene_id, geometry_from=root / splits[0] / f"{scene_id:06d}" if k else None)
+    writers = [SceneWriter(root, split, scene_id, geometry_from=layout.scene_dir(root, splits[0], scene_id) if k else None)
                for k, split in enumerate(splits)]
     scene_gt: dict[int, list[dict]] = {}
     scene_info: dict[int, list[dict]] = {}
@@ -209,8 +202,6 @@ def write_raycast_scene(root: str | Path, splits: Sequence[str], scene_id: int, 
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_euler(axis, deg, degrees=True).as_matrix()
 
 

@@ -12,20 +12,23 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from scipy.spatial.transform import Rotation
 
-from lightlab.testing.bop_data import centred_K, mesh_model, write_lightlab_info
+from lightlab.bop import layout
 from lightlab.bop.writer import write_camera_json, write_models, write_test_targets
 from lightlab.io.atomic import atomic_write_json
+from lightlab.lighting.photometry import default_ladder
+from lightlab.testing.bop_data import centred_K, mesh_model, write_lightlab_info
+from lightlab.types import split_name
 
-DEFAULT_LEVELS = (("L1", 10.0), ("L2", 100.0), ("L3", 1000.0), ("L4", 10000.0), ("L5", 100000.0))
+#: (name, lux) of the default decade ladder.
+DEFAULT_LEVELS = tuple((lv.name, lv.illuminance_lux) for lv in default_ladder())
 
 
 def make_mesh(kind: str, size_mm: float = 100.0, detail: int = 2):
     """A trimesh test object centred at its bbox centre: ``box`` (no symmetry info written),
     ``cylinder`` (continuous symmetry about z) or ``sphere`` (icosphere; used for size)."""
-    import trimesh
-
     if kind == "box":
         # Subdivided so ADD-S has more than 8 points to work with.
         m = trimesh.creation.box(extents=(size_mm, 0.7 * size_mm, 0.4 * size_mm))
@@ -89,15 +92,15 @@ def write_synthetic_dataset(root: str | Path, rng: np.random.Generator, *, level
     write_test_targets(root, targets)
     for li, (name, lux) in enumerate(levels):
         for sc, (cams, gts, ginfo) in geometry.items():
-            d = root / f"test_{name}" / f"{sc:06d}"
-            atomic_write_json(d / "scene_camera.json", cams)
-            atomic_write_json(d / "scene_gt.json", gts)
-            atomic_write_json(d / "scene_gt_info.json", ginfo)
+            d = layout.scene_dir(root, split_name("test", name), sc)
+            atomic_write_json(d / layout.SCENE_CAMERA, cams)
+            atomic_write_json(d / layout.SCENE_GT, gts)
+            atomic_write_json(d / layout.SCENE_GT_INFO, ginfo)
             light = {}
             for im in cams:
                 light[im] = {"level": name, "target_illuminance_lux": lux,
                              "achieved_illuminance_lux": lux * (1.0 + 0.01 * rng.uniform(-1, 1)),
                              "stats": {"clip_frac": min(1.0, 0.02 * li ** 2), "dark_frac": max(0.0, 0.5 - 0.2 * li),
                                        "dr_captured_stops": 8.0}}
-            atomic_write_json(d / "scene_light.json", light)
+            atomic_write_json(d / layout.SCENE_LIGHT, light)
     return root

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from lightlab.types import (Instance, LightSpec, MaterialSpec, ObjectModel, PartSpec,
-                                 SceneSpec, SupportSpec, ViewSpec)
+from lightlab.types import (DirectionalLight, Instance, MaterialSpec, ObjectModel, PartSpec, PointLight,
+                            SceneSpec, SupportSpec, ViewSpec)
 
 GREY = MaterialSpec(kind="diffuse", name="grey", base_color_rgb=(0.5, 0.5, 0.5))
 WHITE = MaterialSpec(kind="diffuse", name="white", base_color_rgb=(0.8, 0.8, 0.8))
@@ -63,10 +63,9 @@ def demo_scene(width: int = 64, height: int = 48) -> SceneSpec:
     K = simple_K(width, height, 0.9 * width)
     objs = (Instance(sphere_model(1, 0.05), np.eye(3), np.array([0.0, 0.0, 0.05]), gt_id=0),
             Instance(box_model(2, (0.08, 0.08, 0.08)), np.eye(3), np.array([0.1, 0.05, 0.04]), gt_id=1))
-    lights = (LightSpec(name="bulb", group="key", type="point", position_m=(0.3, -0.3, 0.6),
+    lights = (PointLight(name="bulb", group="key", position_m=(0.3, -0.3, 0.6),
                         intensity_cd=100.0),
-              LightSpec(name="fill", group="ambient", type="directional",
-                        direction=(0.2, 0.3, -1.0), irradiance_lux=300.0))
+              DirectionalLight(name="fill", group="ambient", direction=(0.2, 0.3, -1.0), irradiance_lux=300.0))
     view = look_at_view(0, (0.0, -0.6, 0.4), (0.03, 0.0, 0.04), K, width, height, seed=7)
     return SceneSpec(split="test", scene_id=1, instances=objs,
                      support=SupportSpec(size_m=1.0, material=WHITE), lights=lights,

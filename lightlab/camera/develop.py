@@ -1,0 +1,120 @@
+"""Developing one view's unit-scale light-group renders into one image per light level.
+
+Per level: mix the groups linearly to the level's targets, check the achieved illuminance
+(measured by an independent probe reading), expose (fixed or auto), run the sensor, measure
+the image and build its ``scene_light.json`` record. Every level of a view shares the
+geometry and the group renders, so the levels are paired by construction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from lightlab.camera.exposure import Exposure, auto_exposure
+from lightlab.camera.record import group_record, light_record
+from lightlab.camera.sensor import Capture, capture, prnu_pattern
+from lightlab.camera.stats import image_stats
+from lightlab.errors import CalibrationError, Problem
+from lightlab.lighting import photometry as ph
+from lightlab.plan.seeding import level_noise_rng, prnu_rng
+from lightlab.types import DatasetPlan, LightLevel, SceneSpec, ViewSpec
+
+
+@dataclass(frozen=True, eq=False)
+class DevelopedImage:
+    """One view at one light level (``level`` None without a lighting plan)."""
+
+    level: LightLevel | None
+    radiance_nit: np.ndarray  # (H, W, 3) float64 linear radiance of the mixed groups
+    capture: Capture
+    stats: dict
+    light_record: dict  # the scene_light.json entry
+    error_ev: float | None  # achieved vs target illuminance (None without levels)
+
+
+def plan_levels(plan: DatasetPlan) -> list[LightLevel | None]:
+    """The levels every view is developed at: the plan's ladder, or ``[None]`` (the lights'
+    absolute strengths) without a lighting plan."""
+    return list(plan.lighting.levels) if plan.lighting is not None else [None]
+
+
+@lru_cache(maxsize=2)
+def _prnu_pattern(recipe_seed: int, width: int, height: int, prnu: float) -> np.ndarray:
+    return prnu_pattern((height, width, 3), prnu, prnu_rng(recipe_seed))
+
+
+def sensor_prnu_map(plan: DatasetPlan, width: int, height: int) -> np.ndarray | None:
+    """The sensor's fixed photo-response non-uniformity pattern (H, W, 3): a property of the
+    camera, so one pattern (seeded by the recipe seed) serves every image; None when the
+    sensor has no noise or no PRNU. A small bounded cache keeps the last patterns."""
+    if not plan.sensor.noise or plan.sensor.prnu <= 0:
+        return None
+    return _prnu_pattern(plan.seed, width, height, plan.sensor.prnu)
+
+
+def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, level: LightLevel,
+                       unit_lux: Mapping[str, float], check_lux: Mapping[str, float]):
+    """Group scales that give ``level`` at the probe, the achieved lux (from the check
+    readings) and its error in EV; CalibrationError naming the image when out of tolerance."""
+    lighting = plan.lighting
+    roles = dict(lighting.group_roles)
+    targets = ph.group_targets_lux(level.illuminance_lux, lighting.key_to_ambient_stops,
+                                   lighting.projector_fraction, {g: roles[g] for g in scene.light_groups})
+    scales = ph.solve_group_scales(targets, unit_lux)
+    achieved = ph.achieved_lux(scales, check_lux)
+    try:
+        err_ev = ph.check_level(level, achieved, lighting.tolerance_ev)
+    except CalibrationError as exc:
+        first = exc.problems[0]
+        raise CalibrationError(Problem(
+            f"{scene.unit_id} image {view.im_id}: {first.message}", where=first.where,
+            expected=f"|error| <= {lighting.tolerance_ev} EV (raise probe.spp for a less noisy probe, "
+                     f"or probe.tolerance_ev)", found=first.found)) from None
+    return scales, achieved, err_ev
+
+
+def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: Mapping[str, np.ndarray],
+                   unit_lux: Mapping[str, float], check_lux: Mapping[str, float],
+                   masks_visib: Sequence[np.ndarray], fixed_exposure_value: Exposure | None,
+                   render_record: dict) -> Iterator[DevelopedImage]:
+    """Develop one view at every level of the plan (in ladder order).
+
+    ``images``: group -> (H, W, 3) float32 unit-scale radiance (cd/m^2); ``unit_lux`` and
+    ``check_lux``: group -> calibration and independent verification probe readings (lux);
+    ``masks_visib``: bool (H, W) per annotated instance (for object metering and stats);
+    ``fixed_exposure_value``: the fixed exposure, or None for auto exposure per image;
+    ``render_record``: the renderer's settings for the record (the view's seed is added)."""
+    lighting = plan.lighting
+    roles = dict(lighting.group_roles) if lighting else {}
+    vis_masks = {gt_id: m for gt_id, m in enumerate(masks_visib)}
+    union_mask = np.any(np.stack(masks_visib), axis=0) if masks_visib else None
+    prnu_map = sensor_prnu_map(plan, view.width, view.height)
+    lights_of = {g: [light for light in scene.lights if light.group == g] for g in scene.light_groups}
+    for li, level in enumerate(plan_levels(plan)):
+        if level is not None:
+            scales, achieved, err_ev = _calibrated_scales(plan, scene, view, level, unit_lux, check_lux)
+            target_lux = level.illuminance_lux
+        else:
+            scales = {g: 1.0 for g in scene.light_groups}
+            achieved = float(sum(check_lux.values()))
+            target_lux, err_ev = None, None
+        radiance = ph.mix_groups(images, scales)
+        exposure = fixed_exposure_value if fixed_exposure_value is not None else \
+            auto_exposure(radiance, plan.exposure, union_mask)
+        cap = capture(radiance, exposure, plan.sensor, level_noise_rng(view.noise_seed, li), K=view.K,
+                      noise_seed=view.noise_seed, prnu_map=prnu_map)
+        stats = image_stats(radiance, cap, vis_masks)
+        groups = {g: group_record(lights, roles.get(g), unit_lux[g], scales[g]) for g, lights in lights_of.items()}
+        record = light_record(
+            level=level, target_lux=target_lux, achieved_lux=achieved, groups=groups,
+            exposure=exposure, capture_record=cap.record(),
+            optics={"glare_eta": plan.sensor.glare_eta, "glare_p": plan.sensor.glare_p,
+                    "vignetting": plan.sensor.vignetting},
+            tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
+            key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
+            projector_fraction=lighting.projector_fraction if lighting else None)
+        yield DevelopedImage(level, radiance, cap, stats, record, err_ev)
