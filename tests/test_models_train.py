@@ -115,7 +115,7 @@ def test_predict_writes_bop19_csv(toy, tmp_path, family):
 
 
 def test_study_schema_errors(tmp_path):
-    from lightlab.models.study import load_study
+    from lightlab.models.study_spec import load_study
 
     p = tmp_path / "s.yaml"
     p.write_text("name: a\ndataset: {dir: nowhere}\nvariants:\n  - {family: rgb, attention: eca}\nseeds: [0]\n")
@@ -135,7 +135,7 @@ def test_study_schema_errors(tmp_path):
     assert "rgbd" in str(ei.value) and "training.steps" in str(ei.value)
     p.write_text("name: a\ndataset: {dir: .}\nvariants:\n  - {family: rgb, attention: none}\n"
                  "  - {family: rgbd, attention: none}\nseeds: [0]\ntraining: {steps: {rgb: 5, rgbd: 7}}\n")
-    from lightlab.models.study import family_steps
+    from lightlab.models.study_spec import family_steps
     spec = load_study(p)
     assert family_steps(spec.training, "rgb") == 5 and family_steps(spec.training, "rgbd") == 7
     p.write_text("name: a\ndataset: {dir: missing}\nvariants:\n  - {family: rgb, attention: none}\nseeds: [0]\n")
@@ -287,7 +287,7 @@ def test_setup_determinism_cuda_settings(monkeypatch):
 def test_study_typo_gets_line_and_suggestion(tmp_path):
     """A misspelt study key is reported like a misspelt recipe key: YAML path, line, the nearest
     valid key and the list of valid keys."""
-    from lightlab.models.study import load_study
+    from lightlab.models.study_spec import load_study
 
     p = tmp_path / "s.yaml"
     p.write_text("name: a\ndataset: {dir: .}\nvariants:\n  - {family: rgb, attention: none}\nseeds: [0]\n"

@@ -14,16 +14,16 @@ Pixel values are linear Rec.709 RGB in cd/m^2 (Y = 1 <=> 1 nit).
 
 from __future__ import annotations
 
+import difflib
 import os
 from pathlib import Path
 
 import numpy as np
 
 from lightlab.errors import LightlabError
-
-# Rec.709 / sRGB luminance row (equals colour.RGB_COLOURSPACES['sRGB'].matrix_RGB_to_XYZ[1];
-# a test pins it) -- hard-coded so that reading a map does not import colour-science.
-LUMINANCE_WEIGHTS_709 = np.array([0.2126, 0.7152, 0.0722])
+from lightlab.io.atomic import read_json
+from lightlab.lighting.photometry import LUMINANCE_WEIGHTS as LUMINANCE_WEIGHTS_709
+from lightlab.lighting.photometry import luminance_nit as _luminance_nit
 
 
 def scenes_root() -> Path:
@@ -73,8 +73,9 @@ def pixel_solid_angles_sr(height: int, width: int) -> np.ndarray:
 
 
 def luminance_nit(rgb: np.ndarray) -> np.ndarray:
-    """Luminance Y (cd/m^2) of linear Rec.709 RGB (..., 3)."""
-    return np.asarray(rgb, dtype=np.float64) @ LUMINANCE_WEIGHTS_709
+    """Luminance Y (cd/m^2) of linear Rec.709 RGB (..., 3), computed in float64 (map
+    statistics sum millions of pixels)."""
+    return _luminance_nit(np.asarray(rgb, dtype=np.float64))
 
 
 def illuminance_lux(rgb: np.ndarray, normal_zup=(0.0, 0.0, 1.0)) -> float:
@@ -141,8 +142,6 @@ def builtin_envmap_names() -> list[str]:
 
 
 def _unknown(name: str) -> LightlabError:
-    import difflib
-
     names = builtin_envmap_names()
     close = difflib.get_close_matches(str(name), names, n=1)
     hint = f" (did you mean '{close[0]}'?)" if close else ""
@@ -162,7 +161,5 @@ def envmap_path(name: str) -> Path:
 def envmap_info(name: str) -> dict:
     """The sidecar record of built-in map ``name``: generator parameters, seed and the
     measured statistics of :func:`envmap_stats` (under ``"stats"``)."""
-    from lightlab.io.atomic import read_json
-
     envmap_path(name)
     return read_json(scenes_root() / "envmaps" / f"{name}.json")

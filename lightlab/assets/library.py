@@ -11,6 +11,8 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
+import trimesh
+import yaml
 
 from lightlab.assets.envmaps import scenes_root
 from lightlab.assets.materials import resolve_material
@@ -30,8 +32,6 @@ def library_path() -> Path:
 
 @lru_cache(maxsize=4)
 def _library(path_str: str) -> dict[str, dict]:
-    import yaml
-
     path = Path(path_str)
     if not path.is_file():
         raise LightlabError("the object library is missing (run tools/build_assets.py)", file=path_str)
@@ -64,8 +64,6 @@ def _check_obj_id(obj_id) -> int:
 
 @lru_cache(maxsize=64)
 def _read_ply_cached(path_str: str, mtime_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    import trimesh
-
     mesh = trimesh.load(path_str, process=False)
     return (np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64),
             np.asarray(mesh.vertex_normals, dtype=np.float64))
@@ -120,8 +118,6 @@ def load_builtin_object(name: str, obj_id: int, *,
 
 def _read_mesh_file(path: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """(part name, vertices, faces) per geometry, scene transforms applied, file units."""
-    import trimesh
-
     try:
         loaded = trimesh.load(str(path), process=False)
     except Exception as exc:  # trimesh raises many types for unreadable files
@@ -220,7 +216,6 @@ def load_mesh_object(path: "str | Path", unit: str, obj_id: int,
                                 expected="a material for each of " + ", ".join(n for n, _, _ in geoms),
                                 found="missing " + ", ".join(missing))
         mats = {n: material.get(n, material.get("*")) for n, _, _ in geoms}
-    import trimesh
 
     parts = []
     for n, v, f in geoms:

@@ -21,9 +21,11 @@ import difflib
 from functools import lru_cache
 from pathlib import Path
 
+import yaml
+
+from lightlab.assets.envmaps import scenes_root
 from lightlab.errors import LightlabError
 from lightlab.types import MaterialSpec
-from lightlab.assets.envmaps import scenes_root
 
 KINDS = ("diffuse", "plastic", "conductor", "dielectric", "principled")
 
@@ -56,8 +58,6 @@ def presets_path() -> Path:
 
 @lru_cache(maxsize=4)
 def _load_presets(path_str: str) -> dict[str, dict]:
-    import yaml
-
     path = Path(path_str)
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))

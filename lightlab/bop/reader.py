@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import trimesh
 
 from lightlab.bop import layout
 from lightlab.errors import DatasetError
@@ -183,7 +184,6 @@ class BopDataset:
         if not path.is_file():
             raise DatasetError("model file is missing", file=str(path),
                                expected="a PLY mesh in mm", found="no such file")
-        import trimesh
 
         try:
             mesh = trimesh.load(path, process=False, force="mesh")

@@ -15,6 +15,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 from lightlab.bop import layout
 from lightlab.bop.gt_info import coco_annotations, coco_image_annotations, enumerate_test_targets_bop24
@@ -56,8 +58,6 @@ def ply_bytes(vertices_mm: np.ndarray, faces: np.ndarray, normals: np.ndarray | 
 def model_vertex_normals(model: ObjectModel) -> np.ndarray:
     """Per-vertex unit normals of the merged mesh: each part's own normals when
     given, else trimesh's area-weighted normals of that part."""
-    import trimesh
-
     out = []
     for part in model.parts:
         if part.vertex_normals is not None:
@@ -80,8 +80,6 @@ def _max_pairwise_distance(points: np.ndarray, chunk: int = 2048) -> float:
 def mesh_diameter(vertices_mm: np.ndarray) -> float:
     """Largest distance between any two vertices (mm), exactly: the maximum is
     reached between convex-hull vertices, so only those are compared."""
-    from scipy.spatial import ConvexHull, QhullError
-
     v = np.unique(np.asarray(vertices_mm, dtype=np.float64), axis=0)
     if len(v) < 2:
         return 0.0

@@ -7,13 +7,18 @@ files carry the suffix ``.lightlab-tmp`` so that a resumed run can sweep them.
 
 from __future__ import annotations
 
+import gzip
+import hashlib
 import io
 import json
 import os
+import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import OpenEXR
+from PIL import Image
 
 TMP_SUFFIX = ".lightlab-tmp"
 
@@ -21,8 +26,6 @@ TMP_SUFFIX = ".lightlab-tmp"
 def _temp_name(path: Path) -> Path:
     """The temporary sibling a file is written to before its rename (swept on resume).
     The thread id keeps the output thread and the main thread apart."""
-    import threading
-
     return path.with_name(f".{path.name}.{os.getpid()}-{threading.get_ident()}{TMP_SUFFIX}")
 
 
@@ -91,8 +94,6 @@ def atomic_write_json(path: str | os.PathLike, content: Any, *, pretty: bool = F
 
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex SHA-256 of a file's bytes."""
-    import hashlib
-
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
@@ -101,7 +102,6 @@ def read_json(path: str | os.PathLike, *, keys_to_int: bool = False) -> Any:
     at the top level, as bop_toolkit's ``load_json(keys_to_int=True)`` does."""
     path = Path(path)
     if path.suffix == ".gz":
-        import gzip
         with gzip.open(path, "rt", encoding="utf-8") as fh:
             content = json.load(fh)
     else:
@@ -122,8 +122,6 @@ def png_bytes(image: np.ndarray) -> bytes:
     Deterministic: no timestamps or text chunks are written, so equal arrays give
     equal bytes.
     """
-    from PIL import Image
-
     arr = np.ascontiguousarray(image)
     if arr.dtype == np.uint16:
         if arr.ndim != 2:
@@ -146,8 +144,6 @@ def atomic_write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
 
 def read_png(path: str | os.PathLike) -> np.ndarray:
     """Read a PNG into a numpy array (uint16 depth stays uint16)."""
-    from PIL import Image
-
     with Image.open(path) as im:
         if im.mode.startswith("I"):  # 16-bit depth: I;16 / I;16B, or I from some writers
             return np.asarray(im).astype(np.uint16)
@@ -159,8 +155,6 @@ def write_exr_float32(path: str | os.PathLike, rgb: np.ndarray) -> Path:
 
     float32 on purpose: float16 overflows at 65 504 cd/m^2 and the sun is ~1e9.
     """
-    import OpenEXR
-
     arr = np.ascontiguousarray(rgb, dtype=np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
 
@@ -173,8 +167,6 @@ def write_exr_float32(path: str | os.PathLike, rgb: np.ndarray) -> Path:
 
 def read_exr(path: str | os.PathLike) -> np.ndarray:
     """Read an EXR's RGB channels as float32 (H, W, 3)."""
-    import OpenEXR
-
     with OpenEXR.File(str(path)) as f:
         ch = f.channels()
         if "RGB" in ch:

@@ -11,6 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lightlab.io.atomic import atomic_write_png
+from lightlab.io.cache import cache_dir
+
 BUILTIN_PATTERNS = ("stripes", "dots", "checker", "uniform")
 
 
@@ -33,8 +36,6 @@ def pattern_image(name: str, size_px: int = 256) -> np.ndarray:
 
 def builtin_pattern_path(name: str) -> Path:
     """Path of the cached PNG for a builtin pattern (created on first use)."""
-    from lightlab.io.atomic import atomic_write_png
-    from lightlab.io.cache import cache_dir
 
     path = cache_dir("patterns") / f"{name}.png"
     if not path.exists():

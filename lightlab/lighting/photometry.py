@@ -33,7 +33,8 @@ SATURATION_FACTOR = 1.2  # L_sat = 1.2 * 2^EV100 (78 / 65 with q = 0.65), Lagard
 ROLES = ("ambient", "key", "projector")
 
 _SRGB = colour.RGB_COLOURSPACES["sRGB"]
-#: Rec.709 luminance weights, the Y row of the sRGB RGB -> XYZ matrix.
+#: Rec.709 luminance weights, the Y row of the sRGB RGB -> XYZ matrix: the one set of
+#: luminance weights in lightlab (envmaps, probe, camera, models).
 LUMINANCE_WEIGHTS = np.asarray(_SRGB.matrix_RGB_to_XYZ[1], dtype=np.float64)
 
 
@@ -130,10 +131,10 @@ def group_targets_lux(total_lux: float, key_to_ambient_stops: float, projector_f
         raise LightlabError("total illuminance must be >= 0", where="level",
                             expected="a finite number of lux >= 0", found=repr(total_lux))
     if not (math.isfinite(projector_fraction) and 0.0 <= projector_fraction <= 1.0):
-        raise LightlabError("projector fraction out of range", where="dynamic_range.projector_fraction",
+        raise LightlabError("projector fraction out of range", where="lighting.projector_fraction",
                             expected="0 <= f_p <= 1", found=repr(projector_fraction))
     if not math.isfinite(key_to_ambient_stops):
-        raise LightlabError("key-to-ambient ratio must be finite", where="dynamic_range.key_to_ambient_stops",
+        raise LightlabError("key-to-ambient ratio must be finite", where="lighting.key_to_ambient_stops",
                             expected="a finite number of stops", found=repr(key_to_ambient_stops))
 
     by_role = {r: [g for g, rr in roles.items() if rr == r] for r in ROLES}

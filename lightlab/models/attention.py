@@ -24,6 +24,8 @@ import math
 import torch
 from torch import nn
 
+from lightlab.models.kernels import simam_forward
+
 ATTENTION_KINDS = ("none", "eca", "simam")
 
 
@@ -118,8 +120,6 @@ class SimAM(nn.Module, _GateStats):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not torch.is_grad_enabled():
-            from lightlab.models.kernels import simam_forward
-
             recording = _RECORDING["on"]
             fused = simam_forward(x, self.lam, gate_stats=recording)
             if fused is not None:

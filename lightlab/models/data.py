@@ -17,9 +17,9 @@ import torch.nn.functional as F
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import DatasetError
 from lightlab.io.atomic import read_png
+from lightlab.lighting.photometry import luminance_nit
 from lightlab.models.geometry import farthest_point_sampling
 
-LUMA_RGB = np.array([0.2126, 0.7152, 0.0722])
 OBJ_SPAN = 0.95  # the object's diameter spans 95 % of a crop (Gen6D's look-at crops)
 
 
@@ -177,7 +177,7 @@ def colour_gains(rng: np.random.Generator, sigma: float = 0.05) -> np.ndarray:
     """Per-channel gains with luminance-weighted mean 1: colour jitter that leaves the light
     level (luminance) unchanged, as training regime (i) requires."""
     g = np.exp(rng.normal(0.0, sigma, 3))
-    return (g / float(LUMA_RGB @ g)).astype(np.float32)
+    return (g / float(luminance_nit(g))).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------- crops

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 import torch.nn.functional as F
 from torch import nn
 
@@ -118,8 +119,6 @@ def perturb_pose(R: np.ndarray, t_mm: np.ndarray, centre_mm: np.ndarray, K: np.n
                  offset_px: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """A training start pose near the GT: rotation up to ``rot_deg`` about a random axis, the
     distance scaled by 2^U(-0.3, 0.3), the centre shifted by N(0, 2 px) at ``crop_px``."""
-    from scipy.spatial.transform import Rotation
-
     spec = estimate_crop(K, R, t_mm, centre_mm, diameter_mm, crop_px)
     axis = rng.normal(size=3)
     dR = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.deg2rad(rng.uniform(0, rot_deg))).as_matrix()

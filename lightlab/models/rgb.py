@@ -38,7 +38,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lightlab.models.backbone import VGGLite
-from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, effective_focal_px, object_crop,
+from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, effective_focal_px, frame_spec, object_crop,
                                   sample_crop)
 from lightlab.models.geometry import (compose_pose, decode_detection, farthest_point_sampling, reference_lookat,
                                       view_direction)
@@ -233,8 +233,6 @@ def estimate_rgb(model: RGBPoseModel, frame: Frame, obj: ObjectInfo, cache: dict
                  timer=None) -> tuple[np.ndarray, np.ndarray, float]:
     """Detect -> select -> compose for one object in one frame. Returns (R, t mm, score).
     ``cache`` holds the encoded references per object (reference maps are cached)."""
-    from lightlab.models.data import frame_spec
-
     if obj.obj_id not in cache:
         cache[obj.obj_id] = model.encode_refs(obj.obj_id)
     kernels, sel_maps = cache[obj.obj_id]

@@ -14,155 +14,35 @@ kept in study.json.
 
 from __future__ import annotations
 
+import io
 import math
+import multiprocessing as mp
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Literal
 
+import matplotlib.pyplot as plt  # the Agg backend is chosen by lightlab.eval.report
 import numpy as np
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+import torch
+from scipy import stats
 
-from lightlab.errors import LightlabError, RecipeError
-from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256, read_json
+from lightlab.bop.reader import BopDataset
+from lightlab.errors import LightlabError
+from lightlab.eval.api import evaluate
+from lightlab.io.atomic import (atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256, read_json,
+                                read_png)
+from lightlab.models.cost import measure_variants
+from lightlab.models.kernels import kernel_status
+from lightlab.models.study_spec import DATASET_NAME, family_steps, load_study, method_name
+from lightlab.models.train import predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
+from lightlab.pipeline.run import render_recipe
 
-DATASET_NAME = "lightlab"
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-PositiveSteps = Annotated[int, Field(ge=1)]
-
-
-def family_steps(training: "TrainingSpec", family: str) -> int:
-    """Training steps of a family's units (``training.steps`` as a number or per-family map)."""
-    if isinstance(training.steps, int):
-        return training.steps
-    if family not in training.steps:
-        raise LightlabError("no training steps for this model family", where="training.steps",
-                            expected=f"a '{family}' entry (or one number for every family)",
-                            found=", ".join(sorted(training.steps)) or "an empty map")
-    return training.steps[family]
-
-
-class DatasetSpec(_Strict):
-    recipe: str | None = Field(None, description="render recipe, path relative to the study file")
-    dir: str | None = Field(None, description="an existing BOP dataset folder (relative to the study file)")
-    overrides: dict = Field(default_factory=dict, description="dotted-key overrides passed to render_recipe")
-
-    @model_validator(mode="after")
-    def _one(self):
-        if (self.recipe is None) == (self.dir is None):
-            raise ValueError("give exactly one of 'recipe' or 'dir'")
-        return self
-
-
-class VariantSpec(_Strict):
-    family: Literal["rgb", "rgbd"]
-    attention: Literal["none", "eca", "simam"]
-
-
-class TrainingSpec(_Strict):
-    width: Literal["XS", "S", "M"] = "S"
-    steps: PositiveSteps | dict[Literal["rgb", "rgbd"], PositiveSteps] = Field(
-        200, description="training steps; one number for every unit, or one per family ({rgb: N, rgbd: M}): "
-                         "every attention variant of a family always gets the same steps")
-    batch: int = Field(8, ge=1)
-    lr: float = Field(1e-3, gt=0)
-    threads: int = Field(1, ge=1, description="torch threads; 1 is fastest on a shared 2-core machine (measured)")
-    split: str = "train_L3"
-    placement: Literal["post", "pre-bn"] = "post"
-    det_px: int = Field(128, ge=32)
-    img_px: int = Field(128, ge=32)
-    n_points: int = Field(512, ge=16)
-    n_sel_refs: int = Field(32, ge=2)
-    n_det_refs: int = Field(16, ge=1)
-    refiner_steps: int = Field(0, ge=0, description="RGB: Refiner-Lite steps after the detector/selector (0: no refiner)")
-    refine_iters: int = Field(3, ge=1, description="RGB: refiner iterations at test time")
-    det_refs_per_step: int = Field(8, ge=1, description="RGB: detector references encoded per training step")
-    sel_refs_per_step: int = Field(16, ge=2, description="RGB: selector references encoded per training step")
-    workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
-
-
-class EvalSpec(_Strict):
-    n_boot: int = Field(2000, ge=100)
-    boot_seed: int = 0
-    primary_metric: str = "add_0.1d"
-    secondary_metrics: list[str] = Field(default_factory=lambda: ["add_auc_10cm", "te_median_mm", "re_median_deg",
-                                                                  "prj_5"])
-
-
-class CostSpec(_Strict):
-    runs: int = Field(50, ge=50, description="timed runs per stage (>= 50)")
-
-
-class StudySpec(_Strict):
-    name: str = Field(pattern=r"^[A-Za-z0-9]+$")
-    dataset: DatasetSpec
-    variants: list[VariantSpec] = Field(min_length=1)
-    seeds: list[int] = Field(min_length=1)
-    training: TrainingSpec = Field(default_factory=TrainingSpec)
-    eval: EvalSpec = Field(default_factory=EvalSpec)
-    cost: CostSpec = Field(default_factory=CostSpec)
-
-    @model_validator(mode="after")
-    def _check(self):
-        keys = [(v.family, v.attention) for v in self.variants]
-        if len(set(keys)) != len(keys):
-            raise ValueError("variants must be unique (family, attention) pairs")
-        for fam in {v.family for v in self.variants}:
-            if (fam, "none") not in keys:
-                raise ValueError(f"family {fam!r} needs its 'none' variant: it is the baseline")
-        if len(set(self.seeds)) != len(self.seeds):
-            raise ValueError("seeds must be unique")
-        steps = self.training.steps
-        per_family = steps if isinstance(steps, dict) else {v.family: steps for v in self.variants}
-        for fam in sorted({v.family for v in self.variants}):
-            if fam not in per_family:
-                raise ValueError(f"training.steps has no entry for family {fam!r} (give one number, or one per family)")
-        return self
-
-
-def load_study(path: str | Path) -> StudySpec:
-    """Parse and validate a study YAML; every problem names the file and its YAML path."""
-    path = Path(path)
-    if not path.is_file():
-        raise RecipeError("study file not found", file=str(path), expected="a YAML file", found="no such file")
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except yaml.YAMLError as exc:
-        raise RecipeError("not valid YAML", file=str(path), expected="YAML", found=str(exc)) from exc
-    if not isinstance(raw, dict):
-        raise RecipeError("study must be a mapping", file=str(path), expected="a YAML mapping",
-                          found=type(raw).__name__)
-    try:
-        spec = StudySpec.model_validate(raw)
-    except ValidationError as exc:
-        from lightlab.recipe.load import problems_from_validation, recipe_line_index
-
-        raise RecipeError(problems_from_validation(exc, str(path), recipe_line_index(path), root=StudySpec)) from None
-    base = path.parent
-    ref = spec.dataset.recipe or spec.dataset.dir
-    target = (base / ref)
-    if not target.exists():
-        raise RecipeError("dataset path does not exist", file=str(path),
-                          where="dataset.recipe" if spec.dataset.recipe else "dataset.dir",
-                          expected="a path relative to the study file", found=str(target))
-    return spec
-
-
-def method_name(family: str, attention: str, seed: int) -> str:
-    """BOP METHOD name: no '_' (e.g. ``rgbecas0``)."""
-    return f"{family}{attention}s{seed}"
 
 
 def t_interval(x: np.ndarray, conf: float = 0.95) -> tuple[float, float, float]:
     """Mean and two-sided t-interval; the interval is NaN for fewer than 2 values."""
-    from scipy import stats
-
     x = np.asarray(x, float)
     m = float(np.mean(x))
     if len(x) < 2:
@@ -178,12 +58,8 @@ def _fmt(v: float, pts: bool = True) -> str:
 
 
 def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
-    """Run (or resume) a study; returns the ``study.json`` content."""
-    import torch
-
-    from lightlab.bop.reader import BopDataset
-    from lightlab.models.train import TrainConfig
-
+    """Run (or resume) a study; returns the ``study.json`` content. The study file is
+    validated in full (metric names included) before anything is rendered."""
     study_path = Path(study_path)
     spec = load_study(study_path)
     out = Path(out_dir)
@@ -197,7 +73,6 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
         ds_dir = out / "dataset"
         marker = out / "dataset.done.json"
         if not marker.is_file():
-            from lightlab.pipeline.run import render_recipe
 
             log(f"rendering dataset from {spec.dataset.recipe} -> {ds_dir}")
             t0 = time.perf_counter()
@@ -234,19 +109,10 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
                     log(f"[{name}] trained (resumed)")
                     continue
                 log(f"[{name}] trained; its refiner (steps, iterations) changes from {have} to {want}")
-            cfg = TrainConfig(dataset=str(ds_dir), family=v.family, attention=v.attention, seed=seed,
-                              width=tr.width, steps=family_steps(tr, v.family), batch=tr.batch, lr=tr.lr, split=tr.split,
-                              device="cpu", threads=tr.threads, placement=tr.placement, det_px=tr.det_px,
-                              n_sel_refs=tr.n_sel_refs, n_det_refs=tr.n_det_refs,
-                              det_refs_per_step=tr.det_refs_per_step, sel_refs_per_step=tr.sel_refs_per_step,
-                              img_px=tr.img_px, n_points=tr.n_points,
-                              refiner_steps=want_refiner,
-                              refine_iters=tr.refine_iters)
+            cfg = tr.train_config(str(ds_dir), v, seed, want_refiner)
             todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
     if todo:
         if tr.workers > 1 and len(todo) > 1:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
 
             log(f"training {len(todo)} units with {tr.workers} worker processes")
             with ProcessPoolExecutor(max_workers=tr.workers, mp_context=mp.get_context("spawn")) as ex:
@@ -268,8 +134,6 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
     log("training and prediction done")
 
     # 3. evaluate per (family, seed), baseline = that family's 'none' of the seed
-    from lightlab.eval.api import evaluate
-
     pm = spec.eval.primary_metric
     evals = {}
     for fam in sorted({v.family for v in spec.variants}):
@@ -279,18 +143,11 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
             edir = out / "eval" / f"{fam}-s{seed}"
             evals[(fam, seed)] = evaluate(str(ds_dir), files, str(edir), baseline=method_name(fam, "none", seed),
                                           n_boot=spec.eval.n_boot, boot_seed=spec.eval.boot_seed)
-    some = next(iter(evals.values()))
-    if pm not in some["metrics"]:
-        raise RecipeError("unknown primary metric", file=str(study_path), where="eval.primary_metric",
-                          expected=", ".join(some["metrics"]), found=pm)
+    some = next(iter(evals.values()))  # metric names were checked when the study file loaded
     level_ids = [r["level"] for r in some["levels"]]
     ref_level = some["reference_level"]
 
     # 4. aggregate over seeds
-    for m in spec.eval.secondary_metrics:
-        if m not in some["metrics"]:
-            raise RecipeError("unknown secondary metric", file=str(study_path), where="eval.secondary_metrics",
-                              expected=", ".join(some["metrics"]), found=m)
     secondary = {m: {f"{v.family}-{v.attention}": _agg_metric(evals, v, spec.seeds, m, level_ids)
                      for v in spec.variants} for m in spec.eval.secondary_metrics}
     agg = {}
@@ -308,8 +165,6 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print) -> dict:
 
     # 5. cost table, measured here with one counter and one timer
     H, W = _frame_hw(ds, test_splits[0])
-    from lightlab.models.cost import measure_variants
-    from lightlab.models.kernels import kernel_status
 
     costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
                              threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
@@ -381,10 +236,6 @@ def _train_unit(item, log=None) -> str:
     ``refiner_steps`` differs from the unit's: Refiner-Lite trained on the frozen model
     (``base.pt`` keeps the unrefined checkpoint, so the refiner can be retrained or removed);
     (3) predictions, redone when their checkpoint hash is not ``model.pt``'s."""
-    from dataclasses import replace
-
-    from lightlab.models.train import read_checkpoint, refine_checkpoint, save_checkpoint, train
-
     name, cfg, udir, res_dir, level_splits = item
     udir = Path(udir)
     # worker processes print (their stdout is the parent's), so a parallel study shows progress too
@@ -434,8 +285,6 @@ def _train_unit(item, log=None) -> str:
 
 
 def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads, log=None) -> list[str]:
-    from lightlab.models.train import predict
-
     model = Path(udir) / "model.pt"
     sha = file_sha256(model)
     files = []
@@ -456,8 +305,6 @@ def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads, log=None) 
 
 
 def _frame_hw(ds, split: str) -> tuple[int, int]:
-    from lightlab.io.atomic import read_png
-
     sid = ds.scene_ids(split)[0]
     im = sorted(ds.scene_camera(split, sid))[0]
     a = read_png(ds.image_path(split, sid, im, "rgb"))
@@ -465,12 +312,6 @@ def _frame_hw(ds, split: str) -> tuple[int, int]:
 
 
 def _plot(res: dict, path: Path) -> None:
-    import io
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fams = sorted({a["family"] for a in res["aggregate"].values()})
     lv = [r["level"] for r in res["levels"]]
     ev = [r.get("ev100") for r in res["levels"]]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import math
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass, replace
@@ -34,6 +35,8 @@ from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z, vie
 from lightlab.models.rgb import (RGBPoseModel, build_references, detector_loss, detector_targets,
                                  estimate_rgb, selector_loss)
 from lightlab.models.rgbd import PVNLite, backproject, pvn_loss, vote_pose
+from lightlab.models.refiner import CELL_PX, perturb_pose, refine_inputs, refiner_loss, refine_targets
+from lightlab.plan.seeding import image_rng, refiner_seed_sequence
 
 FAMILIES = ("rgb", "rgbd")
 
@@ -104,8 +107,6 @@ def setup_determinism(seed: int, threads: int, device: str = "cpu") -> None:
     setting determinism needs, but the backward passes of ``grid_sample`` and bilinear
     ``interpolate`` (both models use them) have no deterministic CUDA kernel, so there torch
     only warns: CUDA training is seeded, not bit-identical."""
-    import os
-
     torch.manual_seed(int(seed))
     if device.startswith("cuda"):
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")  # must precede the first cuBLAS call
@@ -382,9 +383,6 @@ def _checkpoint(model, cfg: TrainConfig, objects, losses, train_s, refiner_s, sp
     return ckpt
 
 
-REFINER_STREAM = 0x5EF  # numpy/torch sub-stream of a unit's seed for the refiner phase
-
-
 def refine_model(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], objects: dict[int, ObjectInfo],
                  items_by_obj: dict[int, list], progress: Callable[[int, float], None] | None = None,
                  offset: int = 0) -> list[float]:
@@ -393,7 +391,7 @@ def refine_model(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], obj
     Its weights and batches come from their own streams of ``cfg.seed`` (not from the state
     the main phase left), so refining a finished checkpoint later gives the same bytes as
     training with ``refiner_steps`` in one go. Returns the refiner losses."""
-    seq = np.random.SeedSequence([cfg.seed, REFINER_STREAM])
+    seq = refiner_seed_sequence(cfg.seed)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(seq.generate_state(1)[0]))
         model.attach_refiner()
@@ -436,8 +434,6 @@ def refiner_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, O
                   items_by_obj: dict[int, list], rng: np.random.Generator, batch: int) -> dict:
     """Perturbed GT poses of one object (drawn from ``rng``), their crops, aligned references
     and the updates that undo the perturbation."""
-    from lightlab.models.refiner import CELL_PX, perturb_pose, refine_inputs, refine_targets
-
     oids = sorted(items_by_obj)
     oid = oids[int(rng.integers(len(oids)))]
     obj, rec = objects[oid], model.refs[oid]
@@ -461,8 +457,6 @@ def train_refiner(model: RGBPoseModel, cfg: TrainConfig, frames: list[Frame], ob
                   progress: Callable[[int, float], None] | None = None, offset: int = 0) -> list[float]:
     """Train Refiner-Lite for ``cfg.refiner_steps`` with the backbone frozen (eval-mode BN), so
     the detector and selector are unchanged by it. Returns the losses."""
-    from lightlab.models.refiner import refiner_loss
-
     for p in model.backbone.parameters():
         p.requires_grad_(False)
     model.backbone.eval()
@@ -600,7 +594,7 @@ def _estimate_rgbd(model: PVNLite, f: Frame, objects: dict[int, ObjectInfo], cls
     img = f.rgb()
     H, W = img.shape[:2]
     spec = frame_spec(H, W, model.img_px)
-    rng = np.random.default_rng(1000003 * f.scene_id + f.im_id)  # fixed per-image point seed
+    rng = image_rng(f.scene_id, f.im_id)  # fixed per-image point sample
     d = rgbd_inputs(model, f, spec, img, rng, norm_mm)
     dev = next(model.parameters()).device
     out = model(d["rgb"][None].to(dev), d["uvn"][None].to(dev), d["pts"][None].to(dev))

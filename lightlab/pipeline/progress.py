@@ -6,6 +6,9 @@ from __future__ import annotations
 import sys
 import time
 
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                           TimeRemainingColumn)
+
 
 class ProgressReporter:
     def __init__(self, total_images: int, enabled: bool = True, description: str = "rendering"):
@@ -20,9 +23,6 @@ class ProgressReporter:
 
     def __enter__(self):
         if self.enabled and sys.stderr.isatty():
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
-
             self._progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                                       TextColumn("images"), TextColumn("{task.fields[rate]}"),
                                       TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+from rich.console import Console
+from rich.table import Table
 
 from lightlab import types as T
 
 
 def print_summary(plan: T.DatasetPlan, summary) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
+    """Print the run summary table (stages, levels and their calibration and clipping) to stdout."""
     console = Console(stderr=False)
     t = Table(title=f"lightlab render: {plan.name}", show_header=True)
     t.add_column("what")

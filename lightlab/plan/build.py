@@ -15,10 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from lightlab.errors import LightlabError, Problem, RecipeError
 from lightlab import types as T
+from lightlab.assets import envmaps, library
+from lightlab.assets.materials import resolve_material
+from lightlab.errors import LightlabError, Problem, RecipeError
+from lightlab.lighting.patterns import BUILTIN_PATTERNS, builtin_pattern_path
+from lightlab.lighting.photometry import cct_to_linear_rgb, default_ladder, ladder_2k, luminance_nit
+from lightlab.plan.geometry import intrinsics_from_fov, validate_intrinsics
+from lightlab.plan.placement import place_objects, stable_poses
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
-from lightlab.plan.views import shell_direction
+from lightlab.plan.views import sample_views, shell_direction
 from lightlab.recipe.load import load_recipe, recipe_line_index, yaml_path
 from lightlab.recipe.schema import ABSOLUTE_STRENGTH_KEY, ROLES, LightConfig, Recipe
 
@@ -58,8 +64,6 @@ def _suggest(name: str, valid: list[str]) -> str:
 
 
 def _material(ctx: _Ctx, loc: tuple, spec) -> T.MaterialSpec:
-    from lightlab.assets.materials import resolve_material
-
     try:
         return resolve_material(spec, where=ctx.where(loc))
     except LightlabError as exc:
@@ -70,8 +74,6 @@ def _material(ctx: _Ctx, loc: tuple, spec) -> T.MaterialSpec:
 
 
 def _load_object(ctx: _Ctx, loc: tuple, entry, obj_id: int) -> T.ObjectModel:
-    from lightlab.assets import library
-
     if entry.builtin is not None:
         names = library.builtin_object_names()
         if entry.builtin not in names:
@@ -112,8 +114,6 @@ def _levels(ctx: _Ctx, recipe: Recipe) -> T.LightingPlan | None:
     lc = recipe.lighting
     if lc.levels is None:
         return None
-    from lightlab.lighting.photometry import default_ladder, ladder_2k
-
     if lc.levels == "decade":
         levels = default_ladder()
     elif lc.levels == "2k":
@@ -155,8 +155,6 @@ def _check_absolute_strengths(ctx: _Ctx, recipe: Recipe) -> None:
 
 
 def _resolve_envmap(ctx: _Ctx, loc: tuple, light: LightConfig) -> tuple[str, str]:
-    from lightlab.assets import envmaps
-
     if light.map is not None:
         names = envmaps.builtin_envmap_names()
         if light.map not in names:
@@ -171,8 +169,6 @@ def _resolve_envmap(ctx: _Ctx, loc: tuple, light: LightConfig) -> tuple[str, str
 
 
 def _resolve_pattern(ctx: _Ctx, loc: tuple, light: LightConfig) -> str | None:
-    from lightlab.lighting.patterns import BUILTIN_PATTERNS, builtin_pattern_path
-
     if light.pattern is None or light.pattern == "uniform":
         return None
     if light.pattern in BUILTIN_PATTERNS:
@@ -185,8 +181,6 @@ def _resolve_pattern(ctx: _Ctx, loc: tuple, light: LightConfig) -> str | None:
 
 
 def _unit_color(light: LightConfig, rng: np.random.Generator) -> tuple[tuple[float, float, float], float | None]:
-    from lightlab.lighting.photometry import cct_to_linear_rgb, luminance_nit
-
     cct = None
     if light.cct_k is not None:
         cct = draw_uniform(rng, light.cct_k)
@@ -286,8 +280,6 @@ def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.r
 
 
 def _intrinsics(ctx: _Ctx, recipe: Recipe) -> np.ndarray:
-    from lightlab.plan.geometry import intrinsics_from_fov, validate_intrinsics
-
     cam = recipe.camera
     if cam.intrinsics is not None:
         k = cam.intrinsics
@@ -316,19 +308,16 @@ def _exposure(ctx: _Ctx, recipe: Recipe, lighting: T.LightingPlan | None) -> T.E
             raise ctx.error(("camera", "exposure", "fixed", "ev100_from_level"),
                             f"level `{fixed_level}` is not a level of this recipe",
                             expected="one of: " + ", ".join(lv.name for lv in lighting.levels))
-    a = ex.auto
-    return T.ExposureSettings(mode=ex.mode, fixed_ev100=ex.fixed.ev100, ev100_from_level=fixed_level,
-                              f_number=a.f_number, t_range_s=tuple(a.t_range_s), iso_range=tuple(a.iso_range),
-                              metering=a.metering, metering_region=a.region, target_key=a.target_key,
-                              bias_ev=a.bias_ev)
+    return _settings(T.ExposureSettings, ex.auto, mode=ex.mode, fixed_ev100=ex.fixed.ev100,
+                     ev100_from_level=fixed_level, metering_region=ex.auto.region)
 
 
-def _sensor(recipe: Recipe) -> T.SensorSettings:
-    s = recipe.camera.sensor
-    return T.SensorSettings(noise=s.noise, full_well_e=s.full_well_e, read_noise_e=s.read_noise_e,
-                            adc_bits=s.adc_bits, black_level_dn=s.black_level_dn, prnu=s.prnu,
-                            white_balance_rgb=tuple(s.white_balance_rgb), tone=s.tone, glare_eta=s.glare_eta,
-                            glare_p=s.glare_p, vignetting=s.vignetting)
+def _settings(cls, config, **given):
+    """A plan settings dataclass ``cls`` from a recipe section: every field the section has
+    (same name), then ``given``. Defaults live in ``cls`` alone (the schema reads them there)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {name: value for name, value in config if name in names}
+    return cls(**{**values, **given})
 
 
 def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None) -> T.DatasetPlan:
@@ -337,9 +326,6 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     Layouts, lights and views of scene ``s`` of split ``p`` depend only on
     (recipe seed, p, s), so plans are identical whatever subset is rendered.
     """
-    from lightlab.plan.placement import place_objects, stable_poses
-    from lightlab.plan.views import sample_views
-
     ctx = _Ctx(recipe_path)
     lighting = _levels(ctx, recipe)
     if lighting is None:
@@ -360,16 +346,6 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
         warnings.warn(f"{recipe_path}: render.max_depth = {recipe.render.max_depth} is too low for glass "
                       "(use >= 8); glass will render dark", stacklevel=2)
 
-    poses_cache: dict[int, list] = {}
-
-    def poses_of(model: T.ObjectModel):
-        key = id(model)
-        if key not in poses_cache:
-            v = model.merged_vertices_m()
-            _, f = model.merged_mesh_mm()
-            poses_cache[key] = stable_poses(v, f)
-        return poses_cache[key]
-
     placed_types: list[tuple[T.ObjectModel, bool]] = []
     for model, entry in zip(models, recipe.objects):
         placed_types += [(model, True)] * entry.count
@@ -386,7 +362,10 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     for split, split_cfg in recipe.splits.items():
         for scene_id in range(split_cfg.scenes):
             rng = unit_rng(recipe.seed, split, scene_id)
-            objs = [(m.merged_vertices_m(), m.merged_mesh_mm()[1], poses_of(m)) for m, _ in placed_types]
+            objs = []
+            for m, _ in placed_types:
+                vertices_m, faces = m.merged_vertices_m(), m.merged_mesh_mm()[1]
+                objs.append((vertices_m, faces, stable_poses(vertices_m, faces)))
             try:
                 placements = place_objects(objs, tuple(recipe.scene.placement_area_m), rng,
                                            min_gap_m=recipe.scene.min_gap_m)
@@ -420,18 +399,14 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
             scenes.append(T.SceneSpec(split=split, scene_id=scene_id, instances=tuple(instances), support=table,
                                       lights=lights, views=tuple(views), probe_position_m=target))
 
-    r = recipe.render
     return T.DatasetPlan(
         name=recipe.name, seed=recipe.seed, recipe_path=str(recipe_path),
         recipe_given=recipe_given if recipe_given is not None else {},
         recipe_resolved=recipe.model_dump(mode="json"), models=models, scenes=tuple(scenes),
         width=W, height=H, K=K,
-        render=T.RenderSettings(variant=r.variant, spp=r.spp, max_depth=r.max_depth, rfilter=r.rfilter),
-        probe=T.ProbeSpec(radius_m=recipe.probe.radius_m, spp=recipe.probe.spp,
-                          tolerance_ev=recipe.probe.tolerance_ev, hide_objects=recipe.probe.hide_objects),
-        lighting=lighting, exposure=_exposure(ctx, recipe, lighting), sensor=_sensor(recipe),
-        output=T.OutputSettings(delta_mm=recipe.output.delta_mm, depth_scale=recipe.output.depth_scale,
-                                write_exr=recipe.output.write_exr, write_coco=recipe.output.write_coco),
+        render=_settings(T.RenderSettings, recipe.render), probe=_settings(T.ProbeSpec, recipe.probe),
+        lighting=lighting, exposure=_exposure(ctx, recipe, lighting),
+        sensor=_settings(T.SensorSettings, recipe.camera.sensor), output=_settings(T.OutputSettings, recipe.output),
     )
 
 

@@ -20,7 +20,10 @@ from scipy.spatial.transform import Rotation
 from lightlab.errors import LightlabError
 
 CONTACT_TOL_M = 5e-4  # a vertex within 0.5 mm of z = 0 touches the support
+# Stable poses per (mesh hash, n_max), the one cache of them; bounded, oldest entry dropped
+# first, so a long-lived process that plans many recipes does not grow without end.
 _STABLE_CACHE: dict[tuple[str, int], list[tuple[np.ndarray, float]]] = {}
+_STABLE_CACHE_MAX_ENTRIES = 64
 
 
 def _mesh_key(vertices: np.ndarray, faces: np.ndarray) -> str:
@@ -94,6 +97,8 @@ def stable_poses(vertices_m, faces, n_max: int = 8) -> list[tuple[np.ndarray, fl
             else:
                 out_p[int(np.argmax(normals[: len(kept)] @ normals[j]))] += probs[j]
         out_p /= out_p.sum()
+        if len(_STABLE_CACHE) >= _STABLE_CACHE_MAX_ENTRIES:
+            _STABLE_CACHE.pop(next(iter(_STABLE_CACHE)))
         _STABLE_CACHE[key] = [(rots[i], float(out_p[i])) for i in kept]
     return [(R.copy(), p) for R, p in _STABLE_CACHE[key]]
 

@@ -15,6 +15,12 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from lightlab.types import ExposureSettings, OutputSettings, ProbeSpec, RenderSettings, SensorSettings
+
+# The plan's settings classes hold the defaults; the schema repeats none of them.
+_EXPOSURE, _SENSOR, _RENDER, _PROBE, _OUTPUT = (ExposureSettings(), SensorSettings(), RenderSettings(), ProbeSpec(),
+                                                OutputSettings())
+
 Number = Union[float, int]
 
 
@@ -150,33 +156,33 @@ class FixedExposureConfig(_Strict):
 
 
 class AutoExposureConfig(_Strict):
-    metering: Literal["iso", "target_key"] = "iso"
-    region: Literal["average", "center", "object"] = "average"
-    target_key: float = Field(0.18, gt=0, lt=1)
-    bias_ev: float = Field(0.0, ge=-10, le=10)
-    t_range_s: tuple[float, float] = (2.0e-5, 0.033)
-    iso_range: tuple[float, float] = (100.0, 6400.0)
-    f_number: float = Field(2.0, gt=0.5, le=64)
+    metering: Literal["iso", "target_key"] = _EXPOSURE.metering
+    region: Literal["average", "center", "object"] = _EXPOSURE.metering_region
+    target_key: float = Field(_EXPOSURE.target_key, gt=0, lt=1)
+    bias_ev: float = Field(_EXPOSURE.bias_ev, ge=-10, le=10)
+    t_range_s: tuple[float, float] = _EXPOSURE.t_range_s
+    iso_range: tuple[float, float] = _EXPOSURE.iso_range
+    f_number: float = Field(_EXPOSURE.f_number, gt=0.5, le=64)
 
 
 class ExposureConfig(_Strict):
-    mode: Literal["fixed", "auto"] = Field("fixed", description="fixed: metered once at the reference level")
+    mode: Literal["fixed", "auto"] = Field(_EXPOSURE.mode, description="fixed: metered once at the reference level")
     fixed: FixedExposureConfig = Field(default_factory=FixedExposureConfig)
     auto: AutoExposureConfig = Field(default_factory=AutoExposureConfig)
 
 
 class SensorConfig(_Strict):
-    noise: bool = Field(True, description="Poisson-Gaussian sensor noise on/off")
-    full_well_e: float = Field(10000.0, gt=10, le=1e7)
-    read_noise_e: float = Field(2.5, ge=0, le=1000)
-    adc_bits: int = Field(12, ge=8, le=16)
-    black_level_dn: int = Field(256, ge=0, le=4096)
-    prnu: float = Field(0.005, ge=0, le=0.2)
-    white_balance_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    tone: Literal["srgb", "smoothstep", "reinhard", "linear"] = "srgb"
-    glare_eta: float = Field(0.0, ge=0, le=0.5)
-    glare_p: float = Field(2.5, gt=0, le=10)
-    vignetting: Literal["none", "cos4"] = "none"
+    noise: bool = Field(_SENSOR.noise, description="Poisson-Gaussian sensor noise on/off")
+    full_well_e: float = Field(_SENSOR.full_well_e, gt=10, le=1e7)
+    read_noise_e: float = Field(_SENSOR.read_noise_e, ge=0, le=1000)
+    adc_bits: int = Field(_SENSOR.adc_bits, ge=8, le=16)
+    black_level_dn: int = Field(_SENSOR.black_level_dn, ge=0, le=4096)
+    prnu: float = Field(_SENSOR.prnu, ge=0, le=0.2)
+    white_balance_rgb: tuple[float, float, float] = _SENSOR.white_balance_rgb
+    tone: Literal["srgb", "smoothstep", "reinhard", "linear"] = _SENSOR.tone
+    glare_eta: float = Field(_SENSOR.glare_eta, ge=0, le=0.5)
+    glare_p: float = Field(_SENSOR.glare_p, gt=0, le=10)
+    vignetting: Literal["none", "cos4"] = _SENSOR.vignetting
 
 
 class CameraConfig(_Strict):
@@ -309,26 +315,26 @@ class LightingConfig(_Strict):
 
 
 class RenderConfig(_Strict):
-    variant: str = Field("auto", description="auto | llvm_ad_rgb | scalar_rgb | cuda_ad_rgb | ...spectral")
-    spp: int = Field(16, ge=1, le=65536)
-    max_depth: int = Field(12, ge=1, le=256, description="path depth; glass needs >= 8")
+    variant: str = Field(_RENDER.variant, description="auto | llvm_ad_rgb | scalar_rgb | cuda_ad_rgb | ...spectral")
+    spp: int = Field(_RENDER.spp, ge=1, le=65536)
+    max_depth: int = Field(_RENDER.max_depth, ge=1, le=256, description="path depth; glass needs >= 8")
     rfilter: Literal["box", "gaussian"] = Field(
-        "box", description="box is bit-reproducible; gaussian splats across pixels with atomic adds whose "
+        _RENDER.rfilter, description="box is bit-reproducible; gaussian splats across pixels with atomic adds whose "
         "order varies (last-bit differences between runs)")
 
 
 class ProbeConfig(_Strict):
-    spp: int = Field(8192, ge=16, le=1 << 20, description="probe samples (1x1 film: cheap)")
-    radius_m: float = Field(0.01, gt=0, le=0.5)
-    tolerance_ev: float = Field(0.05, gt=0, le=2)
-    hide_objects: bool = True
+    spp: int = Field(_PROBE.spp, ge=16, le=1 << 20, description="probe samples per estimate (small film: cheap)")
+    radius_m: float = Field(_PROBE.radius_m, gt=0, le=0.5)
+    tolerance_ev: float = Field(_PROBE.tolerance_ev, gt=0, le=2)
+    hide_objects: bool = _PROBE.hide_objects
 
 
 class OutputConfig(_Strict):
-    delta_mm: float = Field(15.0, gt=0, le=1000, description="bop19 visibility tolerance")
-    depth_scale: float = Field(0.1, gt=0, le=100, description="mm per depth PNG unit (0.1 -> max 6.55 m)")
-    write_exr: bool = Field(False, description="also write linear float32 radiance to hdr/")
-    write_coco: bool = True
+    delta_mm: float = Field(_OUTPUT.delta_mm, gt=0, le=1000, description="bop19 visibility tolerance")
+    depth_scale: float = Field(_OUTPUT.depth_scale, gt=0, le=100, description="mm per depth PNG unit (0.1 -> max 6.55 m)")
+    write_exr: bool = Field(_OUTPUT.write_exr, description="also write linear float32 radiance to hdr/")
+    write_coco: bool = _OUTPUT.write_coco
 
 
 class Recipe(_Strict):

@@ -1,0 +1,185 @@
+"""The study YAML (``lightlab study``): its schema, checked in full when the file loads.
+
+Everything that can be wrong with a study file -- unknown keys, variants without their
+baseline, steps missing for a family, unknown metric names, a dataset path that does not
+exist -- is reported before anything is rendered or trained, with the file and YAML path.
+Training defaults are :class:`lightlab.models.train.TrainConfig`'s; each unit's TrainConfig
+is derived from the spec by :meth:`TrainingSpec.train_config`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from lightlab.errors import LightlabError, RecipeError
+from lightlab.eval.api import METRICS
+from lightlab.models.train import TrainConfig
+from lightlab.recipe.load import problems_from_validation, recipe_line_index
+
+DATASET_NAME = "lightlab"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+PositiveSteps = Annotated[int, Field(ge=1)]
+
+
+def family_steps(training: "TrainingSpec", family: str) -> int:
+    """Training steps of a family's units (``training.steps`` as a number or per-family map)."""
+    if isinstance(training.steps, int):
+        return training.steps
+    if family not in training.steps:
+        raise LightlabError("no training steps for this model family", where="training.steps",
+                            expected=f"a '{family}' entry (or one number for every family)",
+                            found=", ".join(sorted(training.steps)) or "an empty map")
+    return training.steps[family]
+
+
+class DatasetSpec(_Strict):
+    recipe: str | None = Field(None, description="render recipe, path relative to the study file")
+    dir: str | None = Field(None, description="an existing BOP dataset folder (relative to the study file)")
+    overrides: dict = Field(default_factory=dict, description="dotted-key overrides passed to render_recipe")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.recipe is None) == (self.dir is None):
+            raise ValueError("give exactly one of 'recipe' or 'dir'")
+        return self
+
+
+class VariantSpec(_Strict):
+    family: Literal["rgb", "rgbd"]
+    attention: Literal["none", "eca", "simam"]
+
+
+# TrainConfig's defaults are the training defaults; the study spec only adds bounds and docs.
+_TRAIN_DEFAULTS = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+
+
+class TrainingSpec(_Strict):
+    width: Literal["XS", "S", "M"] = _TRAIN_DEFAULTS["width"]
+    steps: PositiveSteps | dict[Literal["rgb", "rgbd"], PositiveSteps] = Field(
+        _TRAIN_DEFAULTS["steps"], description="training steps; one number for every unit, or one per family "
+        "({rgb: N, rgbd: M}): every attention variant of a family always gets the same steps")
+    batch: int = Field(_TRAIN_DEFAULTS["batch"], ge=1)
+    lr: float = Field(_TRAIN_DEFAULTS["lr"], gt=0)
+    threads: int = Field(_TRAIN_DEFAULTS["threads"], ge=1,
+                         description="torch threads; 1 is fastest on a shared 2-core machine (measured)")
+    split: str = _TRAIN_DEFAULTS["split"]
+    placement: Literal["post", "pre-bn"] = _TRAIN_DEFAULTS["placement"]
+    det_px: int = Field(_TRAIN_DEFAULTS["det_px"], ge=32)
+    img_px: int = Field(_TRAIN_DEFAULTS["img_px"], ge=32)
+    n_points: int = Field(_TRAIN_DEFAULTS["n_points"], ge=16)
+    n_sel_refs: int = Field(_TRAIN_DEFAULTS["n_sel_refs"], ge=2)
+    n_det_refs: int = Field(_TRAIN_DEFAULTS["n_det_refs"], ge=1)
+    refiner_steps: int = Field(_TRAIN_DEFAULTS["refiner_steps"], ge=0,
+                               description="RGB: Refiner-Lite steps after the detector/selector (0: no refiner)")
+    refine_iters: int = Field(_TRAIN_DEFAULTS["refine_iters"], ge=1, description="RGB: refiner iterations at test time")
+    det_refs_per_step: int = Field(_TRAIN_DEFAULTS["det_refs_per_step"], ge=1,
+                                   description="RGB: detector references encoded per training step")
+    sel_refs_per_step: int = Field(_TRAIN_DEFAULTS["sel_refs_per_step"], ge=2,
+                                   description="RGB: selector references encoded per training step")
+    workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
+
+    def train_config(self, dataset: str, variant: "VariantSpec", seed: int, refiner_steps: int) -> TrainConfig:
+        """The TrainConfig of one unit: every shared field from this spec, the family's steps,
+        and ``refiner_steps`` (the study decides when the refiner is trained)."""
+        shared = {name: getattr(self, name) for name in _TRAIN_DEFAULTS if name in type(self).model_fields
+                  and name not in ("steps", "refiner_steps")}
+        return TrainConfig(dataset=dataset, family=variant.family, attention=variant.attention, seed=seed,
+                           steps=family_steps(self, variant.family), refiner_steps=refiner_steps, device="cpu",
+                           **shared)
+
+
+def _known_metric(name: str) -> str:
+    """``name`` when the evaluator reports it (:data:`lightlab.eval.api.METRICS`)."""
+    if name not in METRICS:
+        raise ValueError(f"unknown metric {name!r}; expected one of: {', '.join(METRICS)}")
+    return name
+
+
+class EvalSpec(_Strict):
+    n_boot: int = Field(2000, ge=100)
+    boot_seed: int = 0
+    primary_metric: str = "add_0.1d"
+    secondary_metrics: list[str] = Field(default_factory=lambda: ["add_auc_10cm", "te_median_mm", "re_median_deg",
+                                                                  "prj_5"])
+
+    @field_validator("primary_metric")
+    @classmethod
+    def _known_primary(cls, v: str) -> str:
+        return _known_metric(v)
+
+    @field_validator("secondary_metrics")
+    @classmethod
+    def _known_secondary(cls, v: list[str]) -> list[str]:
+        return [_known_metric(m) for m in v]
+
+
+class CostSpec(_Strict):
+    runs: int = Field(50, ge=50, description="timed runs per stage (>= 50)")
+
+
+class StudySpec(_Strict):
+    name: str = Field(pattern=r"^[A-Za-z0-9]+$")
+    dataset: DatasetSpec
+    variants: list[VariantSpec] = Field(min_length=1)
+    seeds: list[int] = Field(min_length=1)
+    training: TrainingSpec = Field(default_factory=TrainingSpec)
+    eval: EvalSpec = Field(default_factory=EvalSpec)
+    cost: CostSpec = Field(default_factory=CostSpec)
+
+    @model_validator(mode="after")
+    def _check(self):
+        keys = [(v.family, v.attention) for v in self.variants]
+        if len(set(keys)) != len(keys):
+            raise ValueError("variants must be unique (family, attention) pairs")
+        for fam in {v.family for v in self.variants}:
+            if (fam, "none") not in keys:
+                raise ValueError(f"family {fam!r} needs its 'none' variant: it is the baseline")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ValueError("seeds must be unique")
+        steps = self.training.steps
+        per_family = steps if isinstance(steps, dict) else {v.family: steps for v in self.variants}
+        for fam in sorted({v.family for v in self.variants}):
+            if fam not in per_family:
+                raise ValueError(f"training.steps has no entry for family {fam!r} (give one number, or one per family)")
+        return self
+
+
+def load_study(path: str | Path) -> StudySpec:
+    """Parse and validate a study YAML; every problem names the file and its YAML path."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecipeError("study file not found", file=str(path), expected="a YAML file", found="no such file")
+    try:
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise RecipeError("not valid YAML", file=str(path), expected="YAML", found=str(exc)) from exc
+    if not isinstance(raw, dict):
+        raise RecipeError("study must be a mapping", file=str(path), expected="a YAML mapping",
+                          found=type(raw).__name__)
+    try:
+        spec = StudySpec.model_validate(raw)
+    except ValidationError as exc:
+        raise RecipeError(problems_from_validation(exc, str(path), recipe_line_index(path), root=StudySpec)) from None
+    base = path.parent
+    ref = spec.dataset.recipe or spec.dataset.dir
+    target = (base / ref)
+    if not target.exists():
+        raise RecipeError("dataset path does not exist", file=str(path),
+                          where="dataset.recipe" if spec.dataset.recipe else "dataset.dir",
+                          expected="a path relative to the study file", found=str(target))
+    return spec
+
+
+def method_name(family: str, attention: str, seed: int) -> str:
+    """BOP METHOD name: no '_' (e.g. ``rgbecas0``)."""
+    return f"{family}{attention}s{seed}"

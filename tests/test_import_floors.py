@@ -1,0 +1,84 @@
+"""The package map of README's design section, checked from the source: every package imports
+only its own floor's modules and lower floors, and no function body imports (except in the
+CLI modules, which keep ``--help`` fast)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[1] / "lightlab"
+
+# Lowest first. A package may import packages of lower floors only (and itself).
+FLOORS = [
+    {"errors", "types", "io", "lightlab"},  # ground floor: no lightlab imports but these
+    {"recipe"},
+    {"lighting"},
+    {"assets"},
+    {"plan"},
+    {"camera", "render", "bop"},
+    {"pipeline", "eval"},
+    {"models", "viz"},
+    {"testing", "cli"},
+    {"__main__"},
+]
+FLOOR_OF = {pkg: i for i, floor in enumerate(FLOORS) for pkg in floor}
+# Function-body imports allowed: CLI modules (fast --help); the SimAM kernel loader's cache
+# look-up is the lead's to move (models/kernels/__init__.py).
+BODY_IMPORTS_ALLOWED = {"cli.py", "bop/cli.py", "eval/cli.py", "models/cli.py", "viz/cli.py",
+                        "models/kernels/__init__.py"}
+
+
+def _package(rel: Path) -> str:
+    return rel.parts[0] if len(rel.parts) > 1 else rel.stem if rel.stem != "__init__" else "lightlab"
+
+
+def _imported_packages(tree: ast.AST) -> set[str]:
+    out = set()
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names] if node.module == "lightlab" \
+                else [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "lightlab":
+                out.add(parts[1] if len(parts) > 1 else "lightlab")
+    return out
+
+
+def _sources():
+    return sorted(PACKAGE_ROOT.rglob("*.py"))
+
+
+def test_every_package_has_a_floor():
+    packages = {_package(p.relative_to(PACKAGE_ROOT)) for p in _sources()}
+    assert packages <= set(FLOOR_OF), sorted(packages - set(FLOOR_OF))
+
+
+@pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(PACKAGE_ROOT)))
+def test_no_import_runs_back_up(path: Path):
+    rel = path.relative_to(PACKAGE_ROOT)
+    own = _package(rel)
+    for target in _imported_packages(ast.parse(path.read_text())):
+        if target == own or target not in FLOOR_OF:  # e.g. `from lightlab import __version__`
+            continue
+        assert FLOOR_OF[target] < FLOOR_OF[own] or (FLOOR_OF[target] == 0 and FLOOR_OF[own] == 0), \
+            f"lightlab/{rel} ({own}, floor {FLOOR_OF[own]}) imports {target} (floor {FLOOR_OF[target]})"
+
+
+@pytest.mark.parametrize("path", _sources(), ids=lambda p: str(p.relative_to(PACKAGE_ROOT)))
+def test_no_function_body_imports(path: Path):
+    rel = path.relative_to(PACKAGE_ROOT).as_posix()
+    if rel in BODY_IMPORTS_ALLOWED:
+        return
+    tree = ast.parse(path.read_text())
+    found = []
+    for fn in ast.walk(tree):
+        if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            found += [f"line {n.lineno}" for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    assert not found, f"lightlab/{rel}: function-body imports at {', '.join(found)}"
