@@ -176,13 +176,19 @@ class PointLight(_Light):
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class SpotLight(_Light):
+class _AimedLight(_Light):
+    """A light at ``position_m`` aimed at ``target_m`` (world, m)."""
+
+    position_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class SpotLight(_AimedLight):
     """A spot at ``position_m`` aimed at ``target_m``: ``intensity_cd`` on axis, falling off
     from ``beam_width_deg`` (None: Mitsuba's default) to zero at ``cutoff_deg``."""
 
     type: ClassVar[str] = "spot"
-    position_m: tuple[float, float, float]
-    target_m: tuple[float, float, float]
     cutoff_deg: float
     intensity_cd: float = 1.0
     beam_width_deg: float | None = None
@@ -234,26 +240,22 @@ class SunskyLight(_Light):
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class ProjectorLight(_Light):
+class ProjectorLight(_AimedLight):
     """A projector at ``position_m`` aimed at ``target_m``: ``irradiance_lux`` at 1 m on axis,
     ``fov_deg`` wide, through ``pattern_path`` (PNG/EXR; None = uniform)."""
 
     type: ClassVar[str] = "projector"
-    position_m: tuple[float, float, float]
-    target_m: tuple[float, float, float]
     fov_deg: float
     irradiance_lux: float = 1.0
     pattern_path: str | None = None
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
-class AreaLight(_Light):
+class AreaLight(_AimedLight):
     """A rectangle of ``size_m`` at ``position_m`` facing ``target_m``, emitting
     ``radiance_nit`` from its front side."""
 
     type: ClassVar[str] = "area"
-    position_m: tuple[float, float, float]
-    target_m: tuple[float, float, float]
     size_m: tuple[float, float]
     radiance_nit: float = 1.0
 

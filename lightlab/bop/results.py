@@ -217,9 +217,9 @@ def format_results_row(scene_id: int, im_id: int, obj_id: int, score: float, R, 
 
 
 def assign_levels(results: list[ResultsFile | Results], level_splits: list[str]) -> list[str]:
-    """The split folder of each results file (read or not: only ``path`` and ``name`` are used); rejects names without a split type when the
-    dataset has several test levels (scene/image ids are identical across levels, so rows
-    cannot be assigned), and splits not in the dataset."""
+    """The split folder of each results file (read or not: only ``path`` and ``name`` are used).
+    Rejects names without a split type when the dataset has several test levels (scene/image
+    ids are identical across levels, so rows cannot be assigned), and splits not in the dataset."""
     out, problems = [], []
     for res in results:
         folder = res.name.split_folder

@@ -422,7 +422,8 @@ def per_object_values(scores: Scores, metric_names: list[str], levels: list[dict
                 for name in metric_names:
                     v = values[sp][name][sel]
                     val = np.median(v) if METRICS[name].kind == "median" else np.mean(v)
-                    per_object.setdefault(m, {}).setdefault(r["level"], {}).setdefault(str(obj), {})[name] = _finite(val)
+                    per_level = per_object.setdefault(m, {}).setdefault(r["level"], {})
+                    per_level.setdefault(str(obj), {})[name] = _finite(val)
     return per_object
 
 

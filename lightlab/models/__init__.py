@@ -5,8 +5,9 @@
 - :mod:`.geometry`: Kabsch, Gen6D pose composition, detector decoding, FPS, mean-shift (numpy).
 - :mod:`.rgb`: Detector-Lite + Selector-Lite + composition (Gen6D structure, no refiner).
 - :mod:`.rgbd`: PVN-Lite (PVN3D structure: voting + Kabsch).
-- :mod:`.train`: ``train``/``predict`` (deterministic), :mod:`.study`: ``run_study``,
+- :mod:`.train`: ``train``/``predict`` (deterministic), :mod:`.study_spec`: the study YAML's schema,
+  :mod:`.study`: ``run_study``,
   :mod:`.cost`: parameters, MACs, latency; :mod:`.cli`: ``train``, ``predict``, ``study``.
 
-Submodules are imported lazily by their users so that importing ``lightlab.models`` is cheap.
+Importing ``lightlab.models`` itself imports nothing; its submodules import torch.
 """

@@ -122,7 +122,8 @@ def _write_root_files(plan: T.DatasetPlan, root: Path) -> None:
     write_models(root, list(plan.models))
     lines = [f"# {plan.name}", "", "Rendered by lightlab from `{}`.".format(Path(plan.recipe_path).name), "",
              "Objects:"]
-    lines += [f"- {Path(layout.model_file_name(m.obj_id)).stem}: {m.name} ({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
+    lines += [f"- {Path(layout.model_file_name(m.obj_id)).stem}: {m.name} "
+              f"({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
     if plan.lighting is not None:
         lines += ["", "Light levels (illuminance at the objects):"]
         lines += [f"- {lv.name}: {lv.illuminance_lux:g} lux (EV100 {lv.ev100:.2f})" for lv in plan.lighting.levels]
