@@ -23,10 +23,10 @@ from typing import Iterator
 
 import numpy as np
 
+from lightlab import types as T
 from lightlab.bop.reader import BopDataset
 from lightlab.io.atomic import read_png
 from lightlab.pipeline.run import RunSummary, Shard, render_plan
-from lightlab.plan import types as T
 from lightlab.eval.api import evaluate as _evaluate_results
 from lightlab.plan.build import plan_from_file, plan_from_mapping
 

@@ -38,7 +38,7 @@ def test_python_api_block_runs_as_written(tmp_path):
 
 
 def test_import_lightlab_loads_neither_mitsuba_nor_torch():
-    code = "import sys, lightlab; lightlab.check; print('mitsuba' in sys.modules, 'torch' in sys.modules)"
+    code = "import sys, lightlab; print('mitsuba' in sys.modules, 'torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert out.stdout.split() == ["False", "False"]

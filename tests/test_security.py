@@ -223,17 +223,19 @@ def test_overwrite_never_clears_a_folder_that_is_not_lightlabs(tmp_path, capsys)
 
 
 def test_overwrite_never_clears_the_recipes_folder_or_the_working_directory(tmp_path, monkeypatch, capsys):
-    recipe = write_recipe(tmp_path, tiny_recipe())
-    (tmp_path / STATE_DIR).mkdir()
-    (tmp_path / STATE_DIR / "state.json").write_text(json.dumps({"plan_hash": "another-recipe"}))
-    monkeypatch.chdir(tmp_path)
+    work = tmp_path / "work"
+    work.mkdir()
+    recipe = write_recipe(work, tiny_recipe())
+    (work / STATE_DIR).mkdir()
+    (work / STATE_DIR / "state.json").write_text(json.dumps({"plan_hash": "another-recipe"}))
+    monkeypatch.chdir(work)
     assert main(["render", "recipe.yaml", "--out", ".", "--overwrite", "--quiet"]) == 2
     assert recipe.is_file() and "will not clear" in capsys.readouterr().err
-    sub = tmp_path / "sub"
+    sub = work / "sub"
     sub.mkdir()
     monkeypatch.chdir(sub)
     with pytest.raises(LightlabError, match="working directory"):
-        _prepare_root(plan_from_file(recipe), tmp_path, overwrite=True)
+        _prepare_root(plan_from_file(recipe), work, overwrite=True)
     assert recipe.is_file()
 
 

@@ -11,6 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lightlab.io.atomic import atomic_write_bytes, png_bytes
+from lightlab.io.cache import check_private_file, private_cache_dir
+
 BUILTIN_PATTERNS = ("stripes", "dots", "checker", "uniform")
 
 
@@ -35,8 +38,6 @@ def builtin_pattern_path(name: str) -> Path:
     """Path of the cached PNG for a builtin pattern in the user's private cache. The file is
     (re)written whenever its bytes differ from the pattern's, so a damaged or replaced file
     is never rendered."""
-    from lightlab.io.atomic import atomic_write_bytes, png_bytes
-    from lightlab.io.cache import check_private_file, private_cache_dir
 
     expected = png_bytes(np.repeat(pattern_image(name)[..., None], 3, axis=2))
     path = private_cache_dir("patterns") / f"{name}.png"

@@ -13,6 +13,8 @@ import sys
 import threading
 import time
 
+from rich.progress import BarColumn, Progress, TextColumn
+
 PLAIN_LINE_MIN_S = 10.0
 HEARTBEAT_S = 30.0
 
@@ -52,8 +54,6 @@ class ProgressReporter:
 
     def __enter__(self):
         if self.enabled and sys.stderr.isatty():
-            from rich.progress import BarColumn, Progress, TextColumn
-
             self._progress = Progress(TextColumn("{task.fields[status]}"), BarColumn(bar_width=None),
                                       transient=False, expand=False)
             self._progress.__enter__()

@@ -22,7 +22,9 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import pickle
 import platform
+import queue as queue_mod
 import re
 import shutil
 import sys
@@ -31,10 +33,21 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import yaml
+
 from lightlab import __version__
+from lightlab import types as T
+from lightlab.bop import layout
+from lightlab.bop.gt_info import enumerate_test_targets
+from lightlab.bop.reader import BopDataset
+from lightlab.bop.writer import MODEL_DIRS, write_camera_json, write_models, write_test_targets
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import TMP_SUFFIX, atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
-from lightlab.plan import types as T
+from lightlab.pipeline.progress import ProgressReporter
+from lightlab.pipeline.unit import render_unit
+from lightlab.plan.build import plan_from_file
+from lightlab.render.backend import set_thread_count, set_variant
+from lightlab.render.variants import resolve_variant
 
 STATE_DIR = ".lightlab"
 
@@ -63,7 +76,7 @@ def plan_hash(plan: T.DatasetPlan) -> str:
 
 
 def _marker(root: Path, scene: T.SceneSpec) -> Path:
-    return root / STATE_DIR / "done" / f"{scene.split}_{scene.scene_id:06d}.json"
+    return root / STATE_DIR / "done" / f"{scene.split}_{layout.scene_dir_name(scene.scene_id)}.json"
 
 
 def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | None = None) -> list[T.SceneSpec]:
@@ -82,9 +95,10 @@ def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | N
 
 
 # Entries lightlab writes at a dataset root (besides split folders); --overwrite clears only these.
-ROOT_FILES = frozenset({"camera.json", "dataset_info.md", "recipe.yaml", "lightlab_info.json", "lightlab_run.json",
-                        "test_targets_bop19.json", "test_targets_bop24.json"})
-ROOT_DIRS = frozenset({STATE_DIR, "models", "models_eval"})
+DATASET_INFO_MD, RECIPE_COPY = "dataset_info.md", "recipe.yaml"
+ROOT_FILES = frozenset({layout.CAMERA_JSON, DATASET_INFO_MD, RECIPE_COPY, layout.LIGHTLAB_INFO, layout.LIGHTLAB_RUN,
+                        layout.TEST_TARGETS_BOP19, layout.TEST_TARGETS_BOP24})
+ROOT_DIRS = frozenset({STATE_DIR, *MODEL_DIRS})
 
 
 def _is_split_folder(path: Path) -> bool:
@@ -173,20 +187,18 @@ def _prepare_root(plan: T.DatasetPlan, root: Path, overwrite: bool) -> None:
 
 
 def _write_root_files(plan: T.DatasetPlan, root: Path) -> None:
-    from lightlab.bop.writer import write_camera_json, write_models
-
     write_camera_json(root, plan.K, plan.width, plan.height, plan.output.depth_scale)
     write_models(root, list(plan.models))
     lines = [f"# {plan.name}", "", "Rendered by lightlab from `{}`.".format(Path(plan.recipe_path).name), "",
              "Objects:"]
-    lines += [f"- obj_{m.obj_id:06d}: {m.name} ({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
+    lines += [f"- {Path(layout.model_file_name(m.obj_id)).stem}: {m.name} "
+              f"({', '.join(p.material.name for p in m.parts)})" for m in plan.models]
     if plan.lighting is not None:
         lines += ["", "Light levels (illuminance at the objects):"]
         lines += [f"- {lv.name}: {lv.illuminance_lux:g} lux (EV100 {lv.ev100:.2f})" for lv in plan.lighting.levels]
-    atomic_write_text(root / "dataset_info.md", "\n".join(lines) + "\n")
+    atomic_write_text(root / DATASET_INFO_MD, "\n".join(lines) + "\n")
     # the recipe exactly as given, beside the data it produced
-    import yaml
-    atomic_write_text(root / "recipe.yaml", yaml.safe_dump(plan.recipe_given, sort_keys=False))
+    atomic_write_text(root / RECIPE_COPY, yaml.safe_dump(plan.recipe_given, sort_keys=False))
 
 
 def _versions() -> dict:
@@ -203,7 +215,7 @@ def _manifest(root: Path) -> dict:
     files = {}
     for p in sorted(root.rglob("*")):
         rel = p.relative_to(root).as_posix()
-        if (p.is_file() and not rel.startswith(STATE_DIR) and rel not in ("lightlab_info.json", "lightlab_run.json")
+        if (p.is_file() and not rel.startswith(STATE_DIR) and rel not in (layout.LIGHTLAB_INFO, layout.LIGHTLAB_RUN)
                 and not p.name.endswith(TMP_SUFFIX)):
             files[rel] = file_sha256(p)
     return files
@@ -211,10 +223,6 @@ def _manifest(root: Path) -> dict:
 
 def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneSpec]) -> None:
     """Write the dataset-level files once every unit of ``units`` is done."""
-    from lightlab.bop.gt_info import enumerate_test_targets
-    from lightlab.bop.reader import BopDataset
-    from lightlab.bop.writer import write_test_targets
-
     ds = BopDataset(root)
     split = _targets_split(plan, units)
     scene_ids = [sid for sid in ds.scene_ids(split)] if split in ds.splits() else []
@@ -248,7 +256,7 @@ def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneS
         "images_per_split": sum(len(s.views) for s in units),
     }
     info["manifest_sha256"] = _manifest(root)
-    atomic_write_json(root / "lightlab_info.json", info, pretty=True)
+    layout.write_lightlab_info(root, info)
 
 
 def _targets_split(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> str:
@@ -264,10 +272,6 @@ _WORKER: dict = {}
 
 
 def _worker_init(plan_bytes: bytes, variant: str, threads: int, queue) -> None:
-    import pickle
-
-    from lightlab.render.variants import set_thread_count, set_variant
-
     _WORKER["plan"] = pickle.loads(plan_bytes)
     _WORKER["variant"] = variant
     _WORKER["queue"] = queue
@@ -295,15 +299,13 @@ def _file_lock(path: Path, wait: bool):
 def unit_lock(root: Path, scene: T.SceneSpec, wait: bool):
     """The lock of one unit, so two runs into one folder split the work instead of both
     rendering every scene (see :func:`_file_lock`)."""
-    return _file_lock(root / STATE_DIR / "locks" / f"{scene.split}_{scene.scene_id:06d}.lock", wait)
+    return _file_lock(root / STATE_DIR / "locks" / f"{scene.split}_{layout.scene_dir_name(scene.scene_id)}.lock", wait)
 
 
 def render_unit_once(plan: T.DatasetPlan, scene: T.SceneSpec, root: Path, variant: str, on_image,
                      wait: bool = False) -> dict | None:
     """Render one unit under its lock and write its marker. Returns the unit's result, or
     None when another run holds the unit (``wait=False``) or finished it meanwhile."""
-    from lightlab.pipeline.unit import render_unit
-
     with unit_lock(root, scene, wait) as held:
         if not held or _marker(root, scene).exists():
             return None
@@ -323,7 +325,7 @@ def _unit_files(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> dict[str
     """Every file the unit wrote (all its level splits): relative path -> (bytes, SHA-256)."""
     files = {}
     for split_dir in plan.split_names(scene.split):
-        folder = root / split_dir / f"{scene.scene_id:06d}"
+        folder = layout.scene_dir(root, split_dir, scene.scene_id)
         for p in sorted(folder.rglob("*")):
             if p.is_file() and not p.name.endswith(TMP_SUFFIX):
                 files[p.relative_to(root).as_posix()] = (p.stat().st_size, file_sha256(p))
@@ -350,7 +352,7 @@ def unit_is_intact(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> bool:
         return False
     if not isinstance(recorded, dict):
         return False
-    folders = [root / d / f"{scene.scene_id:06d}" for d in plan.split_names(scene.split)]
+    folders = [layout.scene_dir(root, d, scene.scene_id) for d in plan.split_names(scene.split)]
     on_disk = {p.relative_to(root).as_posix() for f in folders for p in f.rglob("*")
                if p.is_file() and not p.name.endswith(TMP_SUFFIX)}
     if on_disk != set(recorded):
@@ -378,8 +380,6 @@ def _units_to_render(plan: T.DatasetPlan, root: Path, units: list[T.SceneSpec], 
 
 
 def _drain(queue, reporter) -> None:
-    import queue as queue_mod
-
     while True:
         try:
             reporter.advance(queue.get_nowait())
@@ -409,10 +409,6 @@ def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.S
                   results: list, index_of: dict, wait: bool) -> list[T.SceneSpec]:
     """Render ``units`` (in this process or a spawn pool), appending results; returns the
     units another run held (only with ``wait=False``)."""
-    import pickle
-
-    from lightlab.render.variants import set_variant
-
     deferred = []
     if workers <= 1 or len(units) <= 1:
         set_variant(variant)
@@ -452,11 +448,6 @@ def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.S
 def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int = 1, shard: Shard | None = None,
                 limit: int | None = None, overwrite: bool = False, progress: bool = True) -> RunSummary:
     """Render (or resume) ``plan`` into ``out_dir``; see the module docstring."""
-    import pickle
-
-    from lightlab.pipeline.progress import ProgressReporter
-    from lightlab.render.variants import resolve_variant, set_variant
-
     root = Path(out_dir)
     if shard is None:  # a shard folder is merged under another name; the dataset's own must follow BOP
         check_dataset_folder_name(root)
@@ -515,7 +506,7 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
 
 
 def _append_run_record(root: Path, summary: RunSummary, workers: int, shard: Shard | None) -> None:
-    path = root / "lightlab_run.json"
+    path = root / layout.LIGHTLAB_RUN
     with _file_lock(root / STATE_DIR / "locks" / "run_record.lock", wait=True):
         _append_locked(path, summary, workers, shard)
 
@@ -533,8 +524,6 @@ def _append_locked(path: Path, summary: RunSummary, workers: int, shard: Shard |
 def render_recipe(recipe_path: str, out_dir: str, overrides: dict | None = None, allow_external_paths: bool = False,
                   **kwargs) -> Path:
     """Plan and render a recipe file; returns the dataset root (see render_plan)."""
-    from lightlab.plan.build import plan_from_file
-
     plan = plan_from_file(recipe_path, overrides, allow_external_paths)
     kwargs.setdefault("progress", False)
     summary = render_plan(plan, out_dir, **kwargs)

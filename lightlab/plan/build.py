@@ -12,19 +12,25 @@ import dataclasses
 import difflib
 import functools
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from lightlab.assets.envmaps import scenes_root
+from lightlab import types as T
+from lightlab.assets import envmaps, library
+from lightlab.assets.materials import resolve_material
 from lightlab.errors import LightlabError, Problem, RecipeError
 from lightlab.io.atomic import read_exr
 from lightlab.io.paths import ExternalPathError, resolve_recipe_file
-from lightlab.plan import types as T
+from lightlab.lighting.patterns import BUILTIN_PATTERNS, builtin_pattern_path
+from lightlab.lighting.photometry import cct_to_linear_rgb, default_ladder, ladder_2k, luminance_nit
+from lightlab.plan.geometry import intrinsics_from_fov, validate_intrinsics
+from lightlab.plan.placement import place_objects, stable_poses
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
-from lightlab.plan.views import shell_direction
+from lightlab.plan.views import sample_views, shell_direction
 from lightlab.recipe.load import load_recipe, recipe_line_index, validate_recipe_mapping, yaml_path
-from lightlab.recipe.schema import ROLES, LightConfig, Recipe
+from lightlab.recipe.schema import ABSOLUTE_STRENGTH_KEY, ROLES, LightConfig, Recipe
 
 class _Ctx:
     """Carries the recipe file and its line index so errors can be located."""
@@ -71,7 +77,7 @@ class _Ctx:
         """A file the recipe names (relative to the recipe), inside the folders a recipe may
         read (:mod:`lightlab.io.paths`) unless the user allowed external paths."""
         try:
-            p = resolve_recipe_file(self.base_dir, value, (scenes_root(),), self.allow_external_paths)
+            p = resolve_recipe_file(self.base_dir, value, (envmaps.scenes_root(),), self.allow_external_paths)
         except ExternalPathError as e:
             raise self.error(loc, f"{what} is outside the recipe's folder", expected=e.expected,
                              found=f"{value} -> {e.resolved}") from None
@@ -87,8 +93,6 @@ def _suggest(name: str, valid: list[str]) -> str:
 
 
 def _material(ctx: _Ctx, loc: tuple, spec) -> T.MaterialSpec:
-    from lightlab.assets.materials import resolve_material
-
     try:
         return resolve_material(spec, where=ctx.where(loc))
     except LightlabError as exc:
@@ -99,8 +103,6 @@ def _material(ctx: _Ctx, loc: tuple, spec) -> T.MaterialSpec:
 
 
 def _load_object(ctx: _Ctx, loc: tuple, entry, obj_id: int) -> T.ObjectModel:
-    from lightlab.assets import library
-
     if entry.builtin is not None:
         names = library.builtin_object_names()
         if entry.builtin not in names:
@@ -141,8 +143,6 @@ def _levels(ctx: _Ctx, recipe: Recipe) -> T.LightingPlan | None:
     lc = recipe.lighting
     if lc.levels is None:
         return None
-    from lightlab.lighting.photometry import default_ladder, ladder_2k
-
     if lc.levels == "decade":
         levels = default_ladder()
     elif lc.levels == "2k":
@@ -174,20 +174,16 @@ def _levels(ctx: _Ctx, recipe: Recipe) -> T.LightingPlan | None:
 
 
 def _check_absolute_strengths(ctx: _Ctx, recipe: Recipe) -> None:
-    need = {"point": "intensity_cd", "spot": "intensity_cd", "sun": "irradiance_lux",
-            "directional": "irradiance_lux", "projector": "irradiance_lux", "area": "radiance_nit"}
     for gname, group in recipe.lighting.groups.items():
         for i, light in enumerate(group.lights):
-            key = need.get(light.type)
-            if key and getattr(light, key) is None:
+            key = ABSOLUTE_STRENGTH_KEY[light.type]
+            if key != "scale" and getattr(light, key) is None:  # a map's scale defaults to 1
                 raise ctx.error(("lighting", "groups", gname, "lights", i, key),
                                 f"with `levels: null` lights render at absolute strength, so a {light.type} "
                                 f"light needs `{key}`", expected=f"{key}: <number>")
 
 
 def _resolve_envmap(ctx: _Ctx, loc: tuple, light: LightConfig) -> tuple[str, str]:
-    from lightlab.assets import envmaps
-
     if light.map is not None:
         names = envmaps.builtin_envmap_names()
         if light.map not in names:
@@ -226,8 +222,6 @@ def _envmap_problem(path: str, mtime_ns: int, size: int) -> str | None:
 
 
 def _resolve_pattern(ctx: _Ctx, loc: tuple, light: LightConfig) -> str | None:
-    from lightlab.lighting.patterns import BUILTIN_PATTERNS, builtin_pattern_path
-
     if light.pattern is None or light.pattern == "uniform":
         return None
     if light.pattern in BUILTIN_PATTERNS:
@@ -240,8 +234,6 @@ def _resolve_pattern(ctx: _Ctx, loc: tuple, light: LightConfig) -> str | None:
 
 
 def _unit_color(light: LightConfig, rng: np.random.Generator) -> tuple[tuple[float, float, float], float | None]:
-    from lightlab.lighting.photometry import cct_to_linear_rgb, luminance_nit
-
     cct = None
     if light.cct_k is not None:
         cct = draw_uniform(rng, light.cct_k)
@@ -255,8 +247,74 @@ def _unit_color(light: LightConfig, rng: np.random.Generator) -> tuple[tuple[flo
     return tuple(float(c) for c in rgb), cct
 
 
+@dataclass(frozen=True)
+class _LightDraw:
+    """What every light draws from the unit's generator, whatever its type (the draws are
+    made in this order for every light, so streams never depend on light types)."""
+
+    common: dict  # name, group, color_rgb, cct_k
+    yaw_deg: float
+    towards: np.ndarray  # unit vector from the objects towards the light
+    position_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+
+
+def _strength(lc: LightConfig, absolute: bool) -> float:
+    """Unit strength (1) for calibrated levels, else the recipe's absolute strength."""
+    key = ABSOLUTE_STRENGTH_KEY[lc.type]
+    return (getattr(lc, key) or 1.0) if absolute else 1.0
+
+
+def _envmap_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.EnvmapLight:
+    key = (loc, "envmap")
+    if key not in resolved:
+        resolved[key] = _resolve_envmap(ctx, loc, lc)
+    path, source = resolved[key]
+    return T.EnvmapLight(envmap_path=path, envmap_source=source, yaw_deg=d.yaw_deg,
+                         scale=_strength(lc, absolute), **d.common)
+
+
+def _sunsky_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.SunskyLight:
+    return T.SunskyLight(sun_direction=tuple(d.towards), yaw_deg=d.yaw_deg, turbidity=lc.turbidity,
+                         ground_albedo=lc.ground_albedo, scale=_strength(lc, absolute), **d.common)
+
+
+def _directional_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.DirectionalLight:
+    return T.DirectionalLight(direction=tuple(-d.towards), irradiance_lux=_strength(lc, absolute), **d.common)
+
+
+def _point_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.PointLight:
+    return T.PointLight(position_m=d.position_m, intensity_cd=_strength(lc, absolute), **d.common)
+
+
+def _spot_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.SpotLight:
+    return T.SpotLight(position_m=d.position_m, target_m=d.target_m, intensity_cd=_strength(lc, absolute),
+                       cutoff_deg=lc.cutoff_deg, beam_width_deg=lc.beam_width_deg, **d.common)
+
+
+def _projector_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.ProjectorLight:
+    key = (loc, "pattern")
+    if key not in resolved:
+        resolved[key] = _resolve_pattern(ctx, loc, lc)
+    return T.ProjectorLight(position_m=d.position_m, target_m=d.target_m, irradiance_lux=_strength(lc, absolute),
+                            fov_deg=lc.fov_deg, pattern_path=resolved[key], **d.common)
+
+
+def _area_light(ctx, loc, lc, d: _LightDraw, absolute, resolved) -> T.AreaLight:
+    return T.AreaLight(position_m=d.position_m, target_m=d.target_m, radiance_nit=_strength(lc, absolute),
+                       size_m=tuple(lc.size_m), **d.common)
+
+
+# Recipe light type -> plan light. ``sun`` is a directional light drawn like the others.
+_LIGHT_BUILDERS = {"envmap": _envmap_light, "sunsky": _sunsky_light, "sun": _directional_light,
+                   "directional": _directional_light, "point": _point_light, "spot": _spot_light,
+                   "projector": _projector_light, "area": _area_light}
+
+
 def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.random.Generator,
                       absolute: bool, resolved: dict) -> tuple[T.LightSpec, ...]:
+    """Every light of the recipe for one scene, placed around ``target_m`` (m) with draws
+    from the unit's ``rng``; ``resolved`` caches file look-ups across scenes."""
     lights = []
     for gname, group in recipe.lighting.groups.items():
         for i, lc in enumerate(group.lights):
@@ -267,47 +325,14 @@ def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.r
             elev = draw_uniform(rng, lc.elevation_deg)
             azim = draw_uniform(rng, lc.azimuth_deg)
             towards = shell_direction(elev, azim)
-            position = target_m + dist * towards
-            name = f"{gname}{i}"
-            common = dict(name=name, group=gname, color_rgb=color, cct_k=cct)
-            if lc.type == "envmap":
-                key = (gname, i, "envmap")
-                if key not in resolved:
-                    resolved[key] = _resolve_envmap(ctx, loc, lc)
-                path, source = resolved[key]
-                spec = T.LightSpec(type="envmap", envmap_path=path, envmap_source=source, yaw_deg=yaw,
-                                   scale=(lc.scale or 1.0) if absolute else 1.0, **common)
-            elif lc.type == "sunsky":
-                spec = T.LightSpec(type="sunsky", sun_direction=tuple(towards), yaw_deg=yaw,
-                                   turbidity=lc.turbidity, ground_albedo=lc.ground_albedo,
-                                   scale=(lc.scale or 1.0) if absolute else 1.0, **common)
-            elif lc.type in ("sun", "directional"):
-                spec = T.LightSpec(type="directional", direction=tuple(-towards),
-                                   irradiance_lux=(lc.irradiance_lux or 1.0) if absolute else 1.0, **common)
-            elif lc.type in ("point", "spot"):
-                spec = T.LightSpec(type=lc.type, position_m=tuple(position), target_m=tuple(target_m),
-                                   intensity_cd=(lc.intensity_cd or 1.0) if absolute else 1.0,
-                                   cutoff_deg=lc.cutoff_deg, beam_width_deg=lc.beam_width_deg, **common)
-            elif lc.type == "projector":
-                key = (gname, i, "pattern")
-                if key not in resolved:
-                    resolved[key] = _resolve_pattern(ctx, loc, lc)
-                spec = T.LightSpec(type="projector", position_m=tuple(position), target_m=tuple(target_m),
-                                   irradiance_lux=(lc.irradiance_lux or 1.0) if absolute else 1.0,
-                                   fov_deg=lc.fov_deg, pattern_path=resolved[key], **common)
-            elif lc.type == "area":
-                spec = T.LightSpec(type="area", position_m=tuple(position), target_m=tuple(target_m),
-                                   radiance_nit=(lc.radiance_nit or 1.0) if absolute else 1.0,
-                                   size_m=tuple(lc.size_m), **common)
-            else:  # pragma: no cover - the schema forbids it
-                raise ctx.error(loc + ("type",), f"unsupported light type {lc.type}")
-            lights.append(spec)
+            draw = _LightDraw(common=dict(name=f"{gname}{i}", group=gname, color_rgb=color, cct_k=cct),
+                              yaw_deg=yaw, towards=towards, position_m=tuple(target_m + dist * towards),
+                              target_m=tuple(target_m))
+            lights.append(_LIGHT_BUILDERS[lc.type](ctx, loc, lc, draw, absolute, resolved))
     return tuple(lights)
 
 
 def _intrinsics(ctx: _Ctx, recipe: Recipe) -> np.ndarray:
-    from lightlab.plan.geometry import intrinsics_from_fov, validate_intrinsics
-
     cam = recipe.camera
     if cam.intrinsics is not None:
         k = cam.intrinsics
@@ -336,19 +361,16 @@ def _exposure(ctx: _Ctx, recipe: Recipe, lighting: T.LightingPlan | None) -> T.E
             raise ctx.error(("camera", "exposure", "fixed", "ev100_from_level"),
                             f"level `{fixed_level}` is not a level of this recipe",
                             expected="one of: " + ", ".join(lv.name for lv in lighting.levels))
-    a = ex.auto
-    return T.ExposureSettings(mode=ex.mode, fixed_ev100=ex.fixed.ev100, ev100_from_level=fixed_level,
-                              f_number=a.f_number, t_range_s=tuple(a.t_range_s), iso_range=tuple(a.iso_range),
-                              metering=a.metering, metering_region=a.region, target_key=a.target_key,
-                              bias_ev=a.bias_ev)
+    return _settings(T.ExposureSettings, ex.auto, mode=ex.mode, fixed_ev100=ex.fixed.ev100,
+                     ev100_from_level=fixed_level, metering_region=ex.auto.region)
 
 
-def _sensor(recipe: Recipe) -> T.SensorSettings:
-    s = recipe.camera.sensor
-    return T.SensorSettings(noise=s.noise, full_well_e=s.full_well_e, read_noise_e=s.read_noise_e,
-                            adc_bits=s.adc_bits, black_level_dn=s.black_level_dn, prnu=s.prnu,
-                            white_balance_rgb=tuple(s.white_balance_rgb), tone=s.tone, glare_eta=s.glare_eta,
-                            glare_p=s.glare_p, vignetting=s.vignetting)
+def _settings(cls, config, **given):
+    """A plan settings dataclass ``cls`` from a recipe section: every field the section has
+    (same name), then ``given``. Defaults live in ``cls`` alone (the schema reads them there)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {name: value for name, value in config if name in names}
+    return cls(**{**values, **given})
 
 
 DEPTH_PNG_MAX = 65535  # uint16
@@ -388,9 +410,6 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     Layouts, lights and views of scene ``s`` of split ``p`` depend only on
     (recipe seed, p, s), so plans are identical whatever subset is rendered.
     """
-    from lightlab.plan.placement import place_objects, stable_poses
-    from lightlab.plan.views import sample_views
-
     ctx = _Ctx(recipe_path, allow_external_paths, overridden, base_dir)
     lighting = _levels(ctx, recipe)
     if lighting is None:
@@ -411,16 +430,6 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
         warnings.warn(f"{recipe_path}: render.max_depth = {recipe.render.max_depth} is too low for glass "
                       "(use >= 8); glass will render dark", stacklevel=2)
 
-    poses_cache: dict[int, list] = {}
-
-    def poses_of(model: T.ObjectModel):
-        key = id(model)
-        if key not in poses_cache:
-            v = model.merged_vertices_m()
-            _, f = model.merged_mesh_mm()
-            poses_cache[key] = stable_poses(v, f)
-        return poses_cache[key]
-
     placed_types: list[tuple[T.ObjectModel, bool]] = []
     for model, entry in zip(models, recipe.objects):
         placed_types += [(model, True)] * entry.count
@@ -437,7 +446,10 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     for split, split_cfg in recipe.splits.items():
         for scene_id in range(split_cfg.scenes):
             rng = unit_rng(recipe.seed, split, scene_id)
-            objs = [(m.merged_vertices_m(), m.merged_mesh_mm()[1], poses_of(m)) for m, _ in placed_types]
+            objs = []
+            for m, _ in placed_types:
+                vertices_m, faces = m.merged_vertices_m(), m.merged_mesh_mm()[1]
+                objs.append((vertices_m, faces, stable_poses(vertices_m, faces)))
             with ctx.located(("scene", "placement_area_m")):
                 placements = place_objects(objs, tuple(recipe.scene.placement_area_m), rng,
                                            min_gap_m=recipe.scene.min_gap_m)
@@ -469,18 +481,14 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
                                       lights=lights, views=tuple(views), probe_position_m=target))
 
     _check_depth_range(ctx, recipe, scenes)
-    r = recipe.render
     return T.DatasetPlan(
         name=recipe.name, seed=recipe.seed, recipe_path=str(recipe_path),
         recipe_given=recipe_given if recipe_given is not None else {},
         recipe_resolved=recipe.model_dump(mode="json"), models=models, scenes=tuple(scenes),
         width=W, height=H, K=K,
-        render=T.RenderSettings(variant=r.variant, spp=r.spp, max_depth=r.max_depth, rfilter=r.rfilter),
-        probe=T.ProbeSpec(radius_m=recipe.probe.radius_m, spp=recipe.probe.spp,
-                          tolerance_ev=recipe.probe.tolerance_ev, hide_objects=recipe.probe.hide_objects),
-        lighting=lighting, exposure=_exposure(ctx, recipe, lighting), sensor=_sensor(recipe),
-        output=T.OutputSettings(delta_mm=recipe.output.delta_mm, depth_scale=recipe.output.depth_scale,
-                                write_exr=recipe.output.write_exr, write_coco=recipe.output.write_coco),
+        render=_settings(T.RenderSettings, recipe.render), probe=_settings(T.ProbeSpec, recipe.probe),
+        lighting=lighting, exposure=_exposure(ctx, recipe, lighting),
+        sensor=_settings(T.SensorSettings, recipe.camera.sensor), output=_settings(T.OutputSettings, recipe.output),
     )
 
 

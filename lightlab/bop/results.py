@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lightlab.errors import Problem, ResultsFileError
+from lightlab.types import split_name
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 ORTHO_TOL = 1e-6
@@ -35,7 +36,15 @@ class ResultsName:
     @property
     def split_folder(self) -> str:
         """The dataset folder this file refers to, e.g. ``test_L1``."""
-        return f"{self.split}_{self.split_type}" if self.split_type else self.split
+        return split_name(self.split, self.split_type or None)
+
+
+@dataclass(frozen=True)
+class ResultsFile:
+    """A results file by path and parsed name, before its rows are read."""
+
+    path: Path
+    name: ResultsName
 
 
 @dataclass
@@ -207,10 +216,10 @@ def format_results_row(scene_id: int, im_id: int, obj_id: int, score: float, R, 
     return f"{int(scene_id)},{int(im_id)},{int(obj_id)},{float(score):.17g},{r},{t},{float(time_s):.6g}"
 
 
-def assign_levels(results: list[Results], level_splits: list[str]) -> list[str]:
-    """The split folder of each results file; rejects names without a split type when the
-    dataset has several test levels (scene/image ids are identical across levels, so rows
-    cannot be assigned), and splits not in the dataset."""
+def assign_levels(results: list[ResultsFile | Results], level_splits: list[str]) -> list[str]:
+    """The split folder of each results file (read or not: only ``path`` and ``name`` are used).
+    Rejects names without a split type when the dataset has several test levels (scene/image
+    ids are identical across levels, so rows cannot be assigned), and splits not in the dataset."""
     out, problems = [], []
     for res in results:
         folder = res.name.split_folder
