@@ -1,6 +1,6 @@
 """lightlab: physically-based BOP datasets and illumination stress tests for 6D pose estimation.
 
-The Python API (``lightlab.render``, ``check``, ``load``, ``evaluate``; see :mod:`lightlab.api`) is
+The Python API (``lightlab.rendering``, ``check``, ``load``, ``evaluate``; see :mod:`lightlab.api`) is
 loaded on first use, so ``import lightlab`` stays instant and needs neither Mitsuba nor torch.
 """
 

@@ -78,7 +78,7 @@ def cmd_render(args) -> int:
 def cmd_merge(args) -> int:
     from lightlab.pipeline.run import merge_datasets
     from lightlab.plan.build import plan_from_file
-    from lightlab.render.variants import resolve_variant
+    from lightlab.rendering.variants import resolve_variant
 
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     root = merge_datasets(args.sources, args.out, plan, resolve_variant(plan.render.variant, recipe_file=plan.recipe_path).variant)
@@ -94,7 +94,7 @@ def is_study_mapping(raw: dict) -> bool:
 def cmd_check(args) -> int:
     from lightlab.plan.build import plan_from_file
     from lightlab.recipe.load import read_recipe_text
-    from lightlab.render.variants import resolve_variant
+    from lightlab.rendering.variants import resolve_variant
 
     raw, _ = read_recipe_text(args.recipe)
     if is_study_mapping(raw):

@@ -8,7 +8,7 @@ Frames and units (fixed across lightlab):
 - **Model**: the object's own frame, origin at its bbox centre, metres here
   (BOP's millimetre models are written from the same vertices x 1000).
 - **Camera**: OpenCV (+X right, +Y down, +Z forward). Conversion to Mitsuba's
-  camera frame happens in exactly one place, :mod:`lightlab.render.frames`.
+  camera frame happens in exactly one place, :mod:`lightlab.rendering.frames`.
 - Pixel centres are at integer coordinates (OpenCV), so a centred principal
   point is ``cx = W/2 - 0.5``.
 - Photometry: rendered linear luminance Y = 1 means 1 cd/m^2.
@@ -298,7 +298,7 @@ class ProbeSpec:
 
 @dataclass(frozen=True)
 class RenderSettings:
-    variant: str = "auto"  # resolved to a concrete variant by lightlab.render.variants
+    variant: str = "auto"  # resolved to a concrete variant by lightlab.rendering.variants
     spp: int = 16
     max_depth: int = 12
     rfilter: str = "box"  # bit-reproducible on LLVM; gaussian is not (atomic splat order)

@@ -18,7 +18,7 @@ FLOORS = [
     {"lighting"},
     {"assets"},
     {"plan"},
-    {"camera", "render", "bop"},
+    {"camera", "rendering", "bop"},
     {"pipeline", "eval"},
     {"models", "viz"},
     {"testing", "cli", "api"},  # api: the Python face of what cli does

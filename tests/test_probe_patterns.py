@@ -11,8 +11,8 @@ from tests.helpers_recipe import tiny_recipe, write_recipe
 
 @pytest.mark.slow
 def test_projector_stripes_probe_readings_agree(tmp_path):
-    from lightlab.render.scene import SceneRenderer
-    from lightlab.render.variants import resolve_variant
+    from lightlab.rendering.scene import SceneRenderer
+    from lightlab.rendering.variants import resolve_variant
 
     r = tiny_recipe(**{"lighting.projector_fraction": 0.5})
     r["lighting"]["groups"]["projector"] = {"type": "projector", "pattern": "stripes", "distance_m": 1.0,

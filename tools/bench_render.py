@@ -31,8 +31,8 @@ def main() -> int:
 
     from lightlab.pipeline.run import render_plan
     from lightlab.plan.build import plan_from_file
-    from lightlab.render.backend import set_variant
-    from lightlab.render.variants import resolve_variant
+    from lightlab.rendering.backend import set_variant
+    from lightlab.rendering.variants import resolve_variant
 
     overrides = {k: yaml.safe_load(v) for k, v in (s.split("=", 1) for s in args.set)}
     plan = plan_from_file(args.recipe, overrides)

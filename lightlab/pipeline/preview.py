@@ -19,9 +19,9 @@ from lightlab.camera.exposure import fixed_exposure
 from lightlab.io.atomic import atomic_write_png
 from lightlab.pipeline.unit import render_view_inputs
 from lightlab.plan.build import plan_from_file
-from lightlab.render.backend import set_variant
-from lightlab.render.scene import SceneRenderer
-from lightlab.render.variants import resolve_variant
+from lightlab.rendering.backend import set_variant
+from lightlab.rendering.scene import SceneRenderer
+from lightlab.rendering.variants import resolve_variant
 
 
 def scale_view(view: T.ViewSpec, width: int) -> T.ViewSpec:

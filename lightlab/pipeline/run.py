@@ -46,8 +46,8 @@ from lightlab.io.atomic import TMP_SUFFIX, atomic_write_json, atomic_write_text,
 from lightlab.pipeline.progress import ProgressReporter
 from lightlab.pipeline.unit import render_unit
 from lightlab.plan.build import plan_from_file
-from lightlab.render.backend import set_thread_count, set_variant
-from lightlab.render.variants import resolve_variant
+from lightlab.rendering.backend import set_thread_count, set_variant
+from lightlab.rendering.variants import resolve_variant
 
 STATE_DIR = ".lightlab"
 

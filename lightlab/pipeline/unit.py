@@ -25,7 +25,7 @@ from lightlab.camera.develop import develop_levels, plan_levels
 from lightlab.camera.exposure import Exposure, fixed_exposure
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
-from lightlab.render.scene import SceneRenderer
+from lightlab.rendering.scene import SceneRenderer
 
 
 @dataclass

@@ -8,7 +8,7 @@ import trimesh
 
 from lightlab.types import (Instance, MaterialSpec, ObjectModel, RenderSettings, SceneSpec,
                                  SupportSpec)
-from lightlab.render.scene import SceneRenderer
+from lightlab.rendering.scene import SceneRenderer
 from lightlab.testing.simple_scene import (GREY, WHITE, box_model, look_at_view, part_from_trimesh,
                                     simple_K, sphere_model)
 

@@ -13,7 +13,7 @@ import mitsuba as mi
 import numpy as np
 
 from lightlab.plan.geometry import canvas_3x_intrinsics
-from lightlab.render import frames
+from lightlab.rendering import frames
 from lightlab.types import ViewSpec
 
 LABEL_BACKGROUND = -1  # background and support

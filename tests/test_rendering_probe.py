@@ -10,7 +10,7 @@ import pytest
 from lightlab.io.atomic import atomic_write_png, write_exr_float32
 from lightlab.types import (AreaLight, DirectionalLight, EnvmapLight, Instance, PointLight, ProbeSpec, ProjectorLight,
                             RenderSettings, SceneSpec, SpotLight, SunskyLight, SupportSpec)
-from lightlab.render.scene import SceneRenderer
+from lightlab.rendering.scene import SceneRenderer
 from lightlab.testing.simple_scene import WHITE, box_model, look_at_view, simple_K
 
 W, H = 16, 12

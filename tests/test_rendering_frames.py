@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from lightlab.errors import LightlabError
 from lightlab.plan.geometry import canvas_3x_intrinsics
-from lightlab.render import frames
-from lightlab.render.backend import set_variant
+from lightlab.rendering import frames
+from lightlab.rendering.backend import set_variant
 
 
 def _mitsuba_dirs_cv(K, W, H, R_w2c, t_w2c, pix):

@@ -11,7 +11,7 @@ import warnings
 import pytest
 
 from lightlab.errors import LightlabError
-from lightlab.render import backend, variants
+from lightlab.rendering import backend, variants
 
 
 @pytest.fixture()
@@ -25,7 +25,7 @@ def fresh(monkeypatch, tmp_path):
 
 
 def test_import_does_not_import_mitsuba():
-    code = "import sys, lightlab.render.variants as v; v.known_variants(); " \
+    code = "import sys, lightlab.rendering.variants as v; v.known_variants(); " \
            "print('mitsuba' in sys.modules, 'drjit' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

@@ -17,8 +17,8 @@ import numpy as np
 
 from lightlab.errors import LightlabError
 from lightlab.lighting.photometry import luminance_nit
-from lightlab.render import frames
-from lightlab.render.materials import rgb_value
+from lightlab.rendering import frames
+from lightlab.rendering.materials import rgb_value
 from lightlab.types import ProbeSpec
 
 PROBE_METER_OFFSET_M = 0.03

@@ -8,11 +8,11 @@ Layout (built once in :class:`SceneRenderer`):
 - a ground-truth scene (shapes, no emitters) and one scene per annotated object holding only
   its parts (object-alone distance images on the 3x canvas);
 - probe scenes (support + white disk + the group's emitters [+ objects]), built once per
-  group and probe setting (:mod:`lightlab.render.probe`).
+  group and probe setting (:mod:`lightlab.rendering.probe`).
 
 Per view only the sensor changes, through ``mi.traverse`` (``sensor.to_world``, ``x_fov``,
 principal point), with opaque values so one set of kernels serves every view. Emitters are
-built by :mod:`lightlab.render.emitters`, ground truth cast by :mod:`lightlab.render.raycast`.
+built by :mod:`lightlab.rendering.emitters`, ground truth cast by :mod:`lightlab.rendering.raycast`.
 """
 
 from __future__ import annotations
@@ -25,13 +25,13 @@ import mitsuba as mi
 import numpy as np
 
 from lightlab.errors import LightlabError
-from lightlab.render import frames
-from lightlab.render.emitters import BitmapCache, group_emitters, safe_id
-from lightlab.render.materials import bsdf_dict, warn_glass_depth
-from lightlab.render.probe import GroupProbe
-from lightlab.render.raycast import LABEL_BACKGROUND, LABEL_CLUTTER, GroundTruth, GroundTruthCaster
-from lightlab.render.backend import set_variant
-from lightlab.render.variants import resolve_variant
+from lightlab.rendering import frames
+from lightlab.rendering.emitters import BitmapCache, group_emitters, safe_id
+from lightlab.rendering.materials import bsdf_dict, warn_glass_depth
+from lightlab.rendering.probe import GroupProbe
+from lightlab.rendering.raycast import LABEL_BACKGROUND, LABEL_CLUTTER, GroundTruth, GroundTruthCaster
+from lightlab.rendering.backend import set_variant
+from lightlab.rendering.variants import resolve_variant
 from lightlab.types import MaterialSpec, ProbeSpec, RenderSettings, SceneSpec, ViewSpec
 
 __all__ = ["GroundTruth", "SceneRenderer"]
@@ -50,7 +50,7 @@ class _Timer:
 class SceneRenderer:
     """Renders one :class:`SceneSpec`: light groups per view, ray-cast GT and the probe.
 
-    ``variant`` must already be resolved (see :func:`lightlab.render.variants.resolve_variant`).
+    ``variant`` must already be resolved (see :func:`lightlab.rendering.variants.resolve_variant`).
     ``width``/``height`` (px) are fixed for the renderer; every view must match them.
     """
 
@@ -273,7 +273,7 @@ class SceneRenderer:
     # ------------------------------------------------------------------ ground truth
     def ground_truth(self, view: ViewSpec) -> GroundTruth:
         """Ray-cast depth, instance ids and distance images at OpenCV pixel centres (mm);
-        see :class:`lightlab.render.raycast.GroundTruth`."""
+        see :class:`lightlab.rendering.raycast.GroundTruth`."""
         t0 = time.perf_counter()
         set_variant(self.variant)
         self._check_view(view)
@@ -291,7 +291,7 @@ class SceneRenderer:
                               seed: int, n_estimates: int = 2) -> list[float]:
         """``n_estimates`` statistically independent readings (lux) of ``group`` at unit scale
         on a white Lambertian disk at ``position_m`` (m) facing the camera of ``view``
-        (E = pi * Y); see :meth:`lightlab.render.probe.GroupProbe.estimates`."""
+        (E = pi * Y); see :meth:`lightlab.rendering.probe.GroupProbe.estimates`."""
         if group not in self._group_scenes:
             raise LightlabError("unknown light group", where=f"scene {self.spec.unit_id}",
                                 expected=", ".join(self._groups) or "(no lights)", found=group)

@@ -15,8 +15,8 @@ import mitsuba as mi
 import numpy as np
 
 from lightlab.errors import LightlabError
-from lightlab.render import frames
-from lightlab.render.materials import rgb_value
+from lightlab.rendering import frames
+from lightlab.rendering.materials import rgb_value
 from lightlab.types import (AreaLight, DirectionalLight, EnvmapLight, LightSpec, PointLight, ProjectorLight,
                             SpotLight, SunskyLight)
 

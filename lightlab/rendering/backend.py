@@ -1,7 +1,7 @@
 """Activating a Mitsuba variant and sizing Dr.Jit's thread pool in this process.
 
 Importing this module imports Mitsuba and drjit (but selects no variant): import it only
-once :func:`lightlab.render.variants.resolve_variant` has chosen a variant that is safe here.
+once :func:`lightlab.rendering.variants.resolve_variant` has chosen a variant that is safe here.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 - :mod:`.frames`: the OpenCV <-> Mitsuba camera conversion and world-frame helpers.
 - :mod:`.materials`: MaterialSpec -> BSDF dicts.
 - :mod:`.emitters`: plan lights -> emitter dicts (one builder per light class).
-- :mod:`.scene`: :class:`~lightlab.render.scene.SceneRenderer` (scene building, light-group renders).
+- :mod:`.scene`: :class:`~lightlab.rendering.scene.SceneRenderer` (scene building, light-group renders).
 - :mod:`.raycast`: pixel-centre ground truth; :mod:`.probe`: the calibration probe.
 
 Submodules are imported by their users, so that importing this package imports no Mitsuba.

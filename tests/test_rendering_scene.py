@@ -11,12 +11,12 @@ import pytest
 from lightlab.errors import LightlabError
 from lightlab.types import (DirectionalLight, Instance, MaterialSpec, ObjectModel, PointLight, RenderSettings,
                             SceneSpec, SupportSpec)
-from lightlab.render import materials
+from lightlab.rendering import materials
 from lightlab.lighting.photometry import luminance_nit as luminance
-from lightlab.render.scene import SceneRenderer
+from lightlab.rendering.scene import SceneRenderer
 from lightlab.testing.simple_scene import (WHITE, demo_scene, look_at_view, part_from_trimesh, simple_K,
                                     sphere_model)
-from lightlab.render.backend import set_variant
+from lightlab.rendering.backend import set_variant
 
 W, H = 64, 48
 SETTINGS = RenderSettings(spp=16, max_depth=6)
