@@ -71,7 +71,11 @@ def cmd_render(args) -> int:
     shard = Shard.parse(args.shard) if args.shard else None
     summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
                           overwrite=args.overwrite, progress=not args.quiet)
-    print_summary(plan, summary)
+    if args.quiet:  # one line for scripts and logs instead of the table
+        state = "finalised" if summary.finalized else f"{summary.remaining_units} scenes left for other shards"
+        print(f"{summary.root}: {summary.images} images in {summary.wall_s:.1f} s ({state})")
+    else:
+        print_summary(plan, summary)
     return 0
 
 
@@ -186,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=positive_int, default=1, help="parallel render processes on this machine")
     p.add_argument("--shard", help="render part i of n (e.g. 0/4); merge with `lightlab merge`")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset from a different recipe")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, and a one-line summary instead of the table")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("merge", help="merge shard folders (rendered with --shard) into one dataset")

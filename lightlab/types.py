@@ -429,13 +429,34 @@ class OutputSettings:
     write_coco: bool = True
 
 
+@dataclass(frozen=True)
+class CameraCondition:
+    """One way the same light-group renders are developed into images: an exposure policy
+    and sensor noise on or off. With several conditions each gets its own splits (same
+    geometry and ground truth, its own images and ``scene_light.json``), so conditions pair
+    up image by image as levels do."""
+
+    name: str  # letters and digits: the split-type suffix (test_L3auto) when there are several
+    exposure_mode: Literal["fixed", "auto"]
+    noise: bool
+
+
+def condition_split_type(level_name: str | None, condition: CameraCondition | None, several: bool) -> str | None:
+    """The split type of a (level, condition) pair: the level name (``L3``) with one condition,
+    ``L3auto`` with several; the condition alone (``auto``) without levels."""
+    if not several or condition is None:
+        return level_name
+    return (level_name or "") + condition.name
+
+
 @dataclass(frozen=True, eq=False)
 class DatasetPlan:
     """The whole validated plan for one dataset.
 
     Output split folders: with a lighting plan, ``{scene.split}_{level.name}`` for
     every level (identical geometry across levels); without one, ``{scene.split}``
-    rendered at the lights' absolute strengths.
+    rendered at the lights' absolute strengths. With several camera ``conditions`` the
+    condition name follows the level (``test_L3auto``, ``test_L3fixed``).
     """
 
     name: str
@@ -454,8 +475,18 @@ class DatasetPlan:
     exposure: ExposureSettings
     sensor: SensorSettings
     output: OutputSettings = field(default_factory=OutputSettings)
+    conditions: tuple[CameraCondition, ...] = ()  # empty: the one condition of exposure.mode / sensor.noise
+
+    def camera_conditions(self) -> tuple[CameraCondition, ...]:
+        """The conditions every view is developed under (at least one)."""
+        return self.conditions or (CameraCondition(self.exposure.mode, self.exposure.mode, self.sensor.noise),)
+
+    def output_split(self, base_split: str, level_name: str | None, condition: CameraCondition) -> str:
+        """The split folder of one (level, condition) of ``base_split``."""
+        several = len(self.camera_conditions()) > 1
+        return split_name(base_split, condition_split_type(level_name, condition, several))
 
     def split_names(self, base_split: str) -> list[str]:
-        if self.lighting is None:
-            return [base_split]
-        return [split_name(base_split, lv.name) for lv in self.lighting.levels]
+        """Every output split of ``base_split``: levels in ladder order, conditions within."""
+        levels = [lv.name for lv in self.lighting.levels] if self.lighting is not None else [None]
+        return [self.output_split(base_split, lv, c) for lv in levels for c in self.camera_conditions()]

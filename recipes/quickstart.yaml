@@ -1,4 +1,4 @@
-# lightlab quick start: two scenes of reflective objects, a five-level light sweep.
+# lightlab quick start: two scenes of reflective objects, a five-level light sweep, two camera conditions.
 # Renders in well under a minute on 2 CPU cores:
 #   lightlab render recipes/quickstart.yaml --out out/quickstart
 name: quickstart
@@ -17,8 +17,11 @@ camera:
   height: 240
   fov_deg: 45
   views: {distance_m: [0.45, 0.6], elevation_deg: [30, 60], azimuth_deg: [0, 360], roll_deg: [-5, 5]}
-  exposure: {mode: fixed}   # metered once at the reference level L3
+  exposure: {auto: {region: object}}   # auto: metered per image on the objects' visible pixels
   sensor: {noise: true}
+  # one render, two cameras: splits test_L1auto .. test_L5auto (a real camera's auto exposure) and
+  # test_L1fixed .. test_L5fixed (metered once at L3, as a locked robot-cell camera: L4/L5 clip)
+  conditions: [auto, fixed]
 lighting:
   groups:
     ambient: {type: envmap, map: studio, yaw_deg: [0, 360]}

@@ -235,6 +235,51 @@ def test_two_runs_into_one_folder_split_the_work(tiny, tmp_path):
     assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
 
 
+def test_camera_conditions_from_one_render_equal_separate_runs(tmp_path):
+    """auto, fixed and a noise-free condition developed from the same group renders: each
+    condition's splits are the same bytes as a run of that condition alone, and all share the
+    ground truth (scene_gt, scene_camera, masks, depth)."""
+    conds = ["auto", "fixed", {"name": "clean", "exposure": "auto", "noise": False}]
+    base = {"splits.test.scenes": 1, "splits.test.images_per_scene": 2}
+    multi = tmp_path / "multi"
+    _render(write_recipe(tmp_path, tiny_recipe(**base, **{"camera.conditions": conds}), "multi.yaml"), multi)
+    for cond in conds:
+        name = cond if isinstance(cond, str) else cond["name"]
+        alone = tmp_path / f"alone{name}"
+        _render(write_recipe(tmp_path, tiny_recipe(**base, **{"camera.conditions": [cond]}), f"{name}.yaml"), alone)
+        for level in ("L1", "L3", "L5"):
+            a = _tree_files(alone / f"test_{level}")
+            b = _tree_files(multi / f"test_{level}{name}")
+            assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == [], (name, level)
+    for level in ("L1", "L3", "L5"):
+        for f in ("scene_gt.json", "scene_camera.json", "scene_gt_info.json"):
+            ref = (multi / f"test_{level}auto" / "000000" / f).read_bytes()
+            assert all((multi / f"test_{level}{c}" / "000000" / f).read_bytes() == ref for c in ("fixed", "clean"))
+    rec = read_json(multi / "test_L5fixed" / "000000" / "scene_light.json")["0"]
+    assert rec["condition"] == {"name": "fixed", "exposure_mode": "fixed", "noise": True}
+    assert read_json(multi / "test_L5auto" / "000000" / "scene_light.json")["0"]["stats"]["clip_frac"] < \
+        rec["stats"]["clip_frac"]  # at L5 the fixed camera clips far more than the auto one
+    assert read_json(multi / "test_targets_bop19.json")  # targets from the reference level's first condition
+    from lightlab.bop.validate import validate_dataset
+    assert validate_dataset(multi) == []
+    # the evaluator treats condition x level: one report per condition, curves along its levels
+    from lightlab.bop.reader import BopDataset
+    from lightlab.cli import main
+    from lightlab.eval.gt_results import results_from_gt
+
+    ds = BopDataset(multi)
+    csvs = [str(results_from_gt(ds, f"test_{lv}{c}", tmp_path / "res", "gt")) for lv in ("L1", "L3", "L5")
+            for c in ("auto", "fixed")]
+    assert main(["eval", "--dataset", str(multi), "--results", *csvs, "--out", str(tmp_path / "rep"),
+                 "--n-boot", "100", "--no-plots"]) == 0
+    for c in ("auto", "fixed"):
+        rep = read_json(tmp_path / "rep" / c / "robustness.json")
+        assert rep["condition"] == c and [r["level"] for r in rep["levels"]] == ["L1", "L3", "L5"]
+        assert rep["methods"]["gt"]["levels"]["L5"]["metrics"]["add_0.1d"]["value"] == 1.0
+    index = (tmp_path / "rep" / "report.md").read_text()
+    assert "`auto` ([report](auto/report.md))" in index and "`fixed`" in index and "`clean`" not in index
+
+
 def test_rerun_with_other_recipe_refuses(tiny, tmp_path, capsys):
     from lightlab.cli import main
 

@@ -422,3 +422,58 @@ def test_empty_split_and_bad_view_ranges_are_located(tmp_path, capsys):
     _check_fails(path, capsys, "camera.views.distance_m (line", "min > 0")
     path = write_recipe(tmp_path, tiny_recipe(**{"lighting.groups.key.distance_m": -1}))
     _check_fails(path, capsys, "lighting.groups.key.distance_m (line", "lengths must be > 0 m")
+
+
+# ---------------------------------------------------------------------------- hostile results files
+@pytest.fixture(scope="module")
+def small_bop(tmp_path_factory):
+    from lightlab.testing.eval_data import write_synthetic_dataset
+
+    return write_synthetic_dataset(tmp_path_factory.mktemp("bop") / "synth", np.random.default_rng(0),
+                                   levels=(("L1", 10.0), ("L3", 1000.0)), n_scenes=2, n_images=2, width=64, height=48)
+
+
+def _gt_csv(ds_root: Path, out: Path, split: str = "test_L3") -> Path:
+    from lightlab.bop.reader import BopDataset
+    from lightlab.eval.gt_results import results_from_gt
+
+    return results_from_gt(BopDataset(ds_root), split, out, "gt")
+
+
+def _eval_fails(ds_root: Path, csv: Path, out: Path, capsys, *needles: str) -> None:
+    assert main(["eval", "--dataset", str(ds_root), "--results", str(csv), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and str(csv.name) in err, err
+    for needle in needles:
+        assert needle in err, err
+    assert not (out / "robustness.json").exists()
+
+
+def test_results_naming_another_dataset_are_refused(small_bop, tmp_path, capsys):
+    good = _gt_csv(small_bop, tmp_path)
+    other = tmp_path / good.name.replace("_synth-", "_lmo-")
+    other.write_text(good.read_text())
+    _eval_fails(small_bop, other, tmp_path / "rep", capsys, "names another dataset", "found:    lmo")
+
+
+@pytest.mark.parametrize("content", ["", "scene_id,im_id,obj_id,score,R,t,time\n"])
+def test_empty_or_header_only_results_are_refused(small_bop, tmp_path, capsys, content):
+    csv = tmp_path / _gt_csv(small_bop, tmp_path).name
+    csv.write_text(content)
+    _eval_fails(small_bop, csv, tmp_path / "rep", capsys, "no estimates")
+
+
+def test_non_utf8_results_name_the_line(small_bop, tmp_path, capsys):
+    csv = _gt_csv(small_bop, tmp_path)
+    lines = csv.read_bytes().split(b"\n")
+    lines[2] = lines[2].replace(b",", b"\xff,", 1)
+    csv.write_bytes(b"\n".join(lines))
+    _eval_fails(small_bop, csv, tmp_path / "rep", capsys, "not UTF-8", "line 3")
+
+
+def test_eval_out_that_is_a_file_is_exit_2(small_bop, tmp_path, capsys):
+    csv = _gt_csv(small_bop, tmp_path)
+    (tmp_path / "rep").write_text("a file")
+    assert main(["eval", "--dataset", str(small_bop), "--results", str(csv), "--out", str(tmp_path / "rep"),
+                 "--no-plots"]) == 2
+    assert "Traceback" not in capsys.readouterr().err

@@ -115,6 +115,20 @@ def _int(text: str, what: str, path: str, lineno: int) -> int:
                                expected="an integer", found=repr(text)) from None
 
 
+# The DATASET a lightlab study writes in its file names, whatever the folder is called.
+STUDY_DATASET_NAME = "lightlab"
+
+
+def dataset_names(dataset) -> set[str]:
+    """The DATASET names a results file may give for ``dataset``: its folder name, the recipe
+    ``name`` in ``lightlab_info.json``, and the study's generic ``lightlab``."""
+    names = {dataset.root.resolve().name, STUDY_DATASET_NAME}
+    info = dataset.lightlab_info() or {}
+    if isinstance(info.get("name"), str):
+        names.add(info["name"])
+    return names
+
+
 def read_results_csv(path: str | Path, *, name: str | None = None, dataset=None,
                      split: str | None = None) -> Results:
     """Read and validate a BOP19 results CSV.
@@ -136,64 +150,79 @@ def read_results_csv(path: str | Path, *, name: str | None = None, dataset=None,
     known_objs: set[int] | None = None
     im_cache: dict[int, set[int]] = {}
     if dataset is not None:
+        names = dataset_names(dataset)
+        if rname.dataset not in names:
+            raise ResultsFileError("results file names another dataset", file=fname,
+                                   expected=f"DATASET {' or '.join(sorted(names))} (METHOD_DATASET-SPLIT.csv)",
+                                   found=rname.dataset)
         known_scenes = set(dataset.scene_ids(split))
         known_objs = set(dataset.models_info("eval").keys())
 
     rows: list[tuple] = []
     times: dict[tuple[int, int], tuple[float, int]] = {}
-    with open(path, encoding="utf-8") as fh:
-        for lineno, raw in enumerate(fh, start=1):
-            text = raw.strip()
-            if not text:
-                continue
-            if lineno == 1 and text.replace(" ", "") == HEADER:
-                continue
-            fields = text.split(",")
-            if len(fields) != 7:
-                raise ResultsFileError("wrong number of fields", file=fname, where=f"line {lineno}",
-                                       expected=f"7 comma-separated fields ({HEADER})",
-                                       found=f"{len(fields)} fields")
-            scene_id = _int(fields[0], "scene_id", fname, lineno)
-            im_id = _int(fields[1], "im_id", fname, lineno)
-            obj_id = _int(fields[2], "obj_id", fname, lineno)
-            (score,) = _floats(fields[3], 1, "score", fname, lineno)
-            R = np.asarray(_floats(fields[4], 9, "R", fname, lineno)).reshape(3, 3)
-            t = _floats(fields[5], 3, "t", fname, lineno)
-            (time_s,) = _floats(fields[6], 1, "time", fname, lineno)
-            ortho = np.abs(R @ R.T - np.eye(3)).max()
-            det = np.linalg.det(R)
-            if ortho > ORTHO_TOL or abs(det - 1.0) > ORTHO_TOL:
-                raise ResultsFileError("R is not a rotation", file=fname, where=f"line {lineno}",
-                                       expected=f"orthonormal with det +1 (tolerance {ORTHO_TOL})",
-                                       found=f"max|R R^T - I| = {ortho:.3g}, det = {det:.9g}")
-            if known_scenes is not None:
-                if scene_id not in known_scenes:
-                    raise ResultsFileError("unknown scene", file=fname, where=f"line {lineno}",
-                                           expected=f"a scene of split {split}: {sorted(known_scenes)}",
-                                           found=str(scene_id))
-                if scene_id not in im_cache:
-                    im_cache[scene_id] = set(dataset.scene_gt(split, scene_id).keys())
-                if im_id not in im_cache[scene_id]:
-                    raise ResultsFileError("unknown image", file=fname, where=f"line {lineno}",
-                                           expected=f"an im_id of {split}/{scene_id:06d}",
-                                           found=str(im_id))
-                if obj_id not in known_objs:
-                    raise ResultsFileError("unknown object", file=fname, where=f"line {lineno}",
-                                           expected=f"an obj_id of models_eval: {sorted(known_objs)}",
-                                           found=str(obj_id))
-            key = (scene_id, im_id)
-            if key in times:
-                t0, l0 = times[key]
-                if abs(t0 - time_s) > TIME_TOL_S:
-                    raise ResultsFileError("time differs within one image", file=fname,
-                                           where=f"line {lineno}",
-                                           expected=f"{t0} s as on line {l0} (1 ms tolerance; time is per image)",
-                                           found=f"{time_s} s")
-            else:
-                times[key] = (time_s, lineno)
-            rows.append((scene_id, im_id, obj_id, score, R, t, time_s, lineno))
+    data = path.read_bytes()
+    try:
+        text_all = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        bad_line = data[:exc.start].count(b"\n") + 1
+        raise ResultsFileError("results file is not UTF-8 text", file=fname, where=f"line {bad_line}",
+                               expected="a UTF-8 CSV", found=f"byte 0x{data[exc.start]:02x}") from None
+    for lineno, raw in enumerate(text_all.splitlines(), start=1):
+        text = raw.strip()
+        if not text:
+            continue
+        if lineno == 1 and text.replace(" ", "") == HEADER:
+            continue
+        fields = text.split(",")
+        if len(fields) != 7:
+            raise ResultsFileError("wrong number of fields", file=fname, where=f"line {lineno}",
+                                   expected=f"7 comma-separated fields ({HEADER})",
+                                   found=f"{len(fields)} fields")
+        scene_id = _int(fields[0], "scene_id", fname, lineno)
+        im_id = _int(fields[1], "im_id", fname, lineno)
+        obj_id = _int(fields[2], "obj_id", fname, lineno)
+        (score,) = _floats(fields[3], 1, "score", fname, lineno)
+        R = np.asarray(_floats(fields[4], 9, "R", fname, lineno)).reshape(3, 3)
+        t = _floats(fields[5], 3, "t", fname, lineno)
+        (time_s,) = _floats(fields[6], 1, "time", fname, lineno)
+        ortho = np.abs(R @ R.T - np.eye(3)).max()
+        det = np.linalg.det(R)
+        if ortho > ORTHO_TOL or abs(det - 1.0) > ORTHO_TOL:
+            raise ResultsFileError("R is not a rotation", file=fname, where=f"line {lineno}",
+                                   expected=f"orthonormal with det +1 (tolerance {ORTHO_TOL})",
+                                   found=f"max|R R^T - I| = {ortho:.3g}, det = {det:.9g}")
+        if known_scenes is not None:
+            if scene_id not in known_scenes:
+                raise ResultsFileError("unknown scene", file=fname, where=f"line {lineno}",
+                                       expected=f"a scene of split {split}: {sorted(known_scenes)}",
+                                       found=str(scene_id))
+            if scene_id not in im_cache:
+                im_cache[scene_id] = set(dataset.scene_gt(split, scene_id).keys())
+            if im_id not in im_cache[scene_id]:
+                raise ResultsFileError("unknown image", file=fname, where=f"line {lineno}",
+                                       expected=f"an im_id of {split}/{scene_id:06d}",
+                                       found=str(im_id))
+            if obj_id not in known_objs:
+                raise ResultsFileError("unknown object", file=fname, where=f"line {lineno}",
+                                       expected=f"an obj_id of models_eval: {sorted(known_objs)}",
+                                       found=str(obj_id))
+        key = (scene_id, im_id)
+        if key in times:
+            t0, l0 = times[key]
+            if abs(t0 - time_s) > TIME_TOL_S:
+                raise ResultsFileError("time differs within one image", file=fname,
+                                       where=f"line {lineno}",
+                                       expected=f"{t0} s as on line {l0} (1 ms tolerance; time is per image)",
+                                       found=f"{time_s} s")
+        else:
+            times[key] = (time_s, lineno)
+        rows.append((scene_id, im_id, obj_id, score, R, t, time_s, lineno))
 
     n = len(rows)
+    if n == 0:
+        raise ResultsFileError("results file has no estimates (empty or header only)", file=fname,
+                               expected="one line per estimate after the header; a method that estimated "
+                                        "nothing would score 0 % everywhere", found="no rows")
     return Results(
         path=path, name=rname,
         scene_id=np.array([r[0] for r in rows], dtype=np.int64),

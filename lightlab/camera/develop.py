@@ -9,26 +9,28 @@ geometry and the group renders, so the levels are paired by construction.
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
 
-from lightlab.camera.exposure import Exposure, auto_exposure
+from lightlab.camera.exposure import Exposure, auto_exposure, fixed_exposure
 from lightlab.camera.record import group_record, light_record
 from lightlab.camera.sensor import Capture, capture, prnu_pattern
 from lightlab.camera.stats import image_stats
 from lightlab.errors import CalibrationError, Problem
 from lightlab.lighting import photometry as ph
 from lightlab.plan.seeding import level_noise_rng, prnu_rng
-from lightlab.types import DatasetPlan, LightLevel, SceneSpec, ViewSpec
+from lightlab.types import CameraCondition, DatasetPlan, LightLevel, SceneSpec, SensorSettings, ViewSpec
 
 
 @dataclass(frozen=True, eq=False)
 class DevelopedImage:
-    """One view at one light level (``level`` None without a lighting plan)."""
+    """One view at one light level (``level`` None without a lighting plan) under one camera
+    condition."""
 
     level: LightLevel | None
+    condition: CameraCondition
     radiance_nit: np.ndarray  # (H, W, 3) float64 linear radiance of the mixed groups
     capture: Capture
     stats: dict
@@ -47,13 +49,27 @@ def _prnu_pattern(recipe_seed: int, width: int, height: int, prnu: float) -> np.
     return prnu_pattern((height, width, 3), prnu, prnu_rng(recipe_seed))
 
 
-def sensor_prnu_map(plan: DatasetPlan, width: int, height: int) -> np.ndarray | None:
+def sensor_prnu_map(plan: DatasetPlan, width: int, height: int, sensor: SensorSettings | None = None
+                    ) -> np.ndarray | None:
     """The sensor's fixed photo-response non-uniformity pattern (H, W, 3): a property of the
     camera, so one pattern (seeded by the recipe seed) serves every image; None when the
-    sensor has no noise or no PRNU. A small bounded cache keeps the last patterns."""
-    if not plan.sensor.noise or plan.sensor.prnu <= 0:
+    sensor (default ``plan.sensor``) has no noise or no PRNU. A small bounded cache keeps the
+    last patterns."""
+    sensor = sensor or plan.sensor
+    if not sensor.noise or sensor.prnu <= 0:
         return None
-    return _prnu_pattern(plan.seed, width, height, plan.sensor.prnu)
+    return _prnu_pattern(plan.seed, width, height, sensor.prnu)
+
+
+def condition_sensor(plan: DatasetPlan, condition: CameraCondition) -> SensorSettings:
+    """The plan's sensor with the condition's noise setting."""
+    return plan.sensor if plan.sensor.noise == condition.noise else replace(plan.sensor, noise=condition.noise)
+
+
+def condition_exposures(plan: DatasetPlan) -> dict[str, Exposure | None]:
+    """Per condition name: its fixed exposure (one for every image), or None for auto."""
+    return {c.name: fixed_exposure(plan.exposure, plan.lighting) if c.exposure_mode == "fixed" else None
+            for c in plan.camera_conditions()}
 
 
 def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, level: LightLevel,
@@ -79,20 +95,25 @@ def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, leve
 
 def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: Mapping[str, np.ndarray],
                    unit_lux: Mapping[str, float], check_lux: Mapping[str, float],
-                   masks_visib: Sequence[np.ndarray], fixed_exposure_value: Exposure | None,
+                   masks_visib: Sequence[np.ndarray], exposures: Mapping[str, Exposure | None],
                    render_record: dict) -> Iterator[DevelopedImage]:
-    """Develop one view at every level of the plan (in ladder order).
+    """Develop one view at every level of the plan (in ladder order), under every camera
+    condition (in recipe order) within a level.
 
     ``images``: group -> (H, W, 3) float32 unit-scale radiance (cd/m^2); ``unit_lux`` and
     ``check_lux``: group -> calibration and independent verification probe readings (lux);
     ``masks_visib``: bool (H, W) per annotated instance (for object metering and stats);
-    ``fixed_exposure_value``: the fixed exposure, or None for auto exposure per image;
-    ``render_record``: the renderer's settings for the record (the view's seed is added)."""
+    ``exposures``: per condition name its fixed exposure, or None for auto exposure per
+    image (:func:`condition_exposures`); ``render_record``: the renderer's settings for the
+    record (the view's seed is added). A condition's noise is drawn from the level's own
+    stream, whatever other conditions there are, so a condition's images are the same bytes
+    in a run that develops it alone."""
     lighting = plan.lighting
     roles = dict(lighting.group_roles) if lighting else {}
     vis_masks = {gt_id: m for gt_id, m in enumerate(masks_visib)}
     union_mask = np.any(np.stack(masks_visib), axis=0) if masks_visib else None
-    prnu_map = sensor_prnu_map(plan, view.width, view.height)
+    sensors = {c.name: condition_sensor(plan, c) for c in plan.camera_conditions()}
+    prnu_maps = {name: sensor_prnu_map(plan, view.width, view.height, sensor) for name, sensor in sensors.items()}
     lights_of = {g: [light for light in scene.lights if light.group == g] for g in scene.light_groups}
     for li, level in enumerate(plan_levels(plan)):
         if level is not None:
@@ -103,18 +124,22 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
             achieved = float(sum(check_lux.values()))
             target_lux, err_ev = None, None
         radiance = ph.mix_groups(images, scales)
-        exposure = fixed_exposure_value if fixed_exposure_value is not None else \
-            auto_exposure(radiance, plan.exposure, union_mask)
-        cap = capture(radiance, exposure, plan.sensor, level_noise_rng(view.noise_seed, li), K=view.K,
-                      noise_seed=view.noise_seed, prnu_map=prnu_map)
-        stats = image_stats(radiance, cap, vis_masks)
         groups = {g: group_record(lights, roles.get(g), unit_lux[g], scales[g]) for g, lights in lights_of.items()}
-        record = light_record(
-            level=level, target_lux=target_lux, achieved_lux=achieved, groups=groups,
-            exposure=exposure, capture_record=cap.record(),
-            optics={"glare_eta": plan.sensor.glare_eta, "glare_p": plan.sensor.glare_p,
-                    "vignetting": plan.sensor.vignetting},
-            tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
-            key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
-            projector_fraction=lighting.projector_fraction if lighting else None)
-        yield DevelopedImage(level, radiance, cap, stats, record, err_ev)
+        for condition in plan.camera_conditions():
+            fixed = exposures[condition.name]
+            exposure = fixed if fixed is not None else auto_exposure(radiance, plan.exposure, union_mask)
+            cap = capture(radiance, exposure, sensors[condition.name], level_noise_rng(view.noise_seed, li), K=view.K,
+                          noise_seed=view.noise_seed, prnu_map=prnu_maps[condition.name])
+            stats = image_stats(radiance, cap, vis_masks)
+            record = light_record(
+                level=level, target_lux=target_lux, achieved_lux=achieved, groups=groups,
+                exposure=exposure, capture_record=cap.record(),
+                optics={"glare_eta": plan.sensor.glare_eta, "glare_p": plan.sensor.glare_p,
+                        "vignetting": plan.sensor.vignetting},
+                tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
+                key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
+                projector_fraction=lighting.projector_fraction if lighting else None)
+            if plan.conditions:  # declared in the recipe (a recipe without `conditions` keeps its records)
+                record["condition"] = {"name": condition.name, "exposure_mode": condition.exposure_mode,
+                                       "noise": condition.noise}
+            yield DevelopedImage(level, condition, radiance, cap, stats, record, err_ev)

@@ -87,9 +87,25 @@ def unit_values(se: SplitErrors) -> dict[str, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------- levels
-def level_table(ds: BopDataset) -> tuple[list[dict], str]:
+def dataset_conditions(ds: BopDataset) -> list[str]:
+    """The camera conditions of a lightlab dataset rendered with several (``lightlab_info.json``
+    ``conditions``; their splits are ``test_<level><condition>``), else ``[]``."""
+    return [c["name"] for c in (ds.lightlab_info() or {}).get("conditions") or []]
+
+
+def split_condition(split_type: str | None, conditions: list[str]) -> tuple[str | None, str | None]:
+    """``L3auto`` -> ``("L3", "auto")`` for the dataset's condition names; ``(split_type, None)``
+    when none matches (a dataset of one condition)."""
+    for name in sorted(conditions, key=len, reverse=True):
+        if split_type and split_type.endswith(name) and len(split_type) > len(name):
+            return split_type[: -len(name)], name
+    return split_type, None
+
+
+def level_table(ds: BopDataset, condition: str | None = None) -> tuple[list[dict], str]:
     """Test levels of the dataset: ``[{split, level, lux, ev100}]`` in ladder order, and the
-    reference level name.
+    reference level name. With several camera conditions, the levels of ``condition`` (its
+    splits ``test_<level><condition>``; the level is the split type without the suffix).
 
     Levels are the split types of the ``test_*`` splits. Lux comes from
     ``lightlab_info.json`` (see :func:`lightlab.bop.layout.info_level_lux`), else the median
@@ -103,16 +119,22 @@ def level_table(ds: BopDataset) -> tuple[list[dict], str]:
                            found=", ".join(ds.splits()) or "no splits")
     info = ds.lightlab_info()
     table = layout.info_level_lux(info)
+    conditions = dataset_conditions(ds)
+    if conditions:
+        if condition not in conditions:
+            raise LightlabError("the dataset has several camera conditions; name one", where="condition",
+                                expected="one of " + ", ".join(conditions), found=repr(condition))
+        splits = [sp for sp in splits if split_condition(layout.split_type(sp), conditions)[1] == condition]
     rows = []
     for sp in splits:
-        lv = layout.split_type(sp)
+        lv = split_condition(layout.split_type(sp), conditions)[0]
         lux = table.get(lv)
         if lux is None:
             lux = _lux_from_scene_light(ds, sp)
         if lux is None and lv in DEFAULT_LADDER_LUX and len(splits) <= len(DEFAULT_LADDER_LUX):
             lux = DEFAULT_LADDER_LUX[lv]
         rows.append({"split": sp, "level": lv, "lux": lux,
-                     "ev100": float(ev100_from_lux(lux)) if lux else None})
+                     "ev100": float(ev100_from_lux(lux)) if lux else None, "condition": condition})
     if all(r["lux"] is not None for r in rows):
         rows.sort(key=lambda r: r["lux"])
     else:
@@ -445,7 +467,41 @@ def _lightlab_version() -> str | None:
 
 def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | None = None,
              baseline: str | None = None, n_boot: int = S.DEFAULT_B, boot_seed: int = 0,
-             metrics: list[str] | None = None, plots: bool = True) -> dict:
+             metrics: list[str] | None = None, plots: bool = True, condition: str | None = None) -> dict:
+    """Score BOP19 result CSVs and write the robustness report (see :func:`evaluate_condition`).
+
+    A dataset rendered under several camera conditions (splits ``test_L3auto``,
+    ``test_L3fixed``, ...) is evaluated per condition along its levels: each condition whose
+    results are given gets its own report in ``out_dir/<condition>/`` (curves per condition),
+    and ``out_dir/report.md`` lists them; returns ``{"conditions": {name: report}}``. With
+    ``condition`` only that one is evaluated, into ``out_dir`` itself."""
+    ds = BopDataset(dataset_dir)
+    conditions = dataset_conditions(ds)
+    if not conditions or condition is not None:
+        return evaluate_condition(dataset_dir, results_files, out_dir, names, baseline, n_boot, boot_seed, metrics,
+                                  plots, condition)
+    _check_results_args(results_files, names)
+    given = [_csv_name(names[i] if names else Path(f).name) for i, f in enumerate(results_files)]
+    per_condition: dict[str, list[int]] = {}
+    for i, csv_name in enumerate(given):
+        cond = split_condition(parse_results_name(csv_name).split_type, conditions)[1]
+        if cond is None:
+            raise ResultsFileError("results file names no camera condition of this dataset", file=str(results_files[i]),
+                                   expected="METHOD_DATASET-test-L{l}<condition>.csv with a condition of "
+                                            + ", ".join(conditions), found=csv_name)
+        per_condition.setdefault(cond, []).append(i)
+    reports = {}
+    for cond in [c for c in conditions if c in per_condition]:
+        idx = per_condition[cond]
+        reports[cond] = evaluate_condition(dataset_dir, [results_files[i] for i in idx], Path(out_dir) / cond,
+                                           [given[i] for i in idx], baseline, n_boot, boot_seed, metrics, plots, cond)
+    R.write_condition_index(reports, Path(out_dir))
+    return {"conditions": reports}
+
+
+def evaluate_condition(dataset_dir, results_files: list[str], out_dir, names: list[str] | None = None,
+                       baseline: str | None = None, n_boot: int = S.DEFAULT_B, boot_seed: int = 0,
+                       metrics: list[str] | None = None, plots: bool = True, condition: str | None = None) -> dict:
     """Score BOP19 result CSVs (one per method and light level) and write the robustness report.
 
     ``names[i]``, when given, replaces the file name of ``results_files[i]`` for the
@@ -460,7 +516,7 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
         if m not in METRICS:
             raise LightlabError("unknown metric", where="metrics", expected=", ".join(METRICS), found=m)
     _check_results_args(results_files, names)  # before the dataset's levels are read
-    levels, ref_level = level_table(ds)
+    levels, ref_level = level_table(ds, condition)
     by_method = parse_results(ds, results_files, names, [r["split"] for r in levels])
     methods = list(by_method)
     baseline = baseline or methods[0]
@@ -474,7 +530,9 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
     report = {
         "dataset": str(ds.root),
         # lightlab_info.json minus its file manifest: recipe hash, versions, variant, spp, seeds...
-        "dataset_provenance": {k: v for k, v in (ds.lightlab_info() or {}).items() if k not in ("manifest", "files")},
+        "dataset_provenance": {k: v for k, v in (ds.lightlab_info() or {}).items()
+                               if k not in ("manifest_sha256", "files")},
+        "condition": condition,
         "levels": levels,
         "reference_level": ref_level,
         "methods": {m: method_report(scores, boot, metric_names, levels, ref_idx, m, baseline, by_method[m])

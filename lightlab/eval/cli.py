@@ -21,6 +21,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="bootstrap RNG seed (default 0)")
     p.add_argument("--metrics", nargs="+", default=None, help="subset of metric names (default: all)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--condition", default=None,
+                   help="with a dataset of several camera conditions: evaluate only this one (default: each "
+                        "condition whose results are given, into REPORT_DIR/<condition>/)")
     p.set_defaults(func=run)
     return p
 
@@ -31,14 +34,17 @@ def run(args: argparse.Namespace) -> int:
     from lightlab.eval.api import evaluate
 
     rep = evaluate(args.dataset, args.results, args.out, names=args.name, baseline=args.baseline,
-                   n_boot=args.n_boot, boot_seed=args.seed, metrics=args.metrics, plots=not args.no_plots)
+                   n_boot=args.n_boot, boot_seed=args.seed, metrics=args.metrics, plots=not args.no_plots,
+                   condition=args.condition)
     primary = "add_0.1d"
-    for m, md in rep["methods"].items():
-        cells = []
-        for lv, ld in md["levels"].items():
-            e = ld["metrics"].get(primary)
-            if e and e["value"] is not None:
-                cells.append(f"{lv} {100 * e['value']:.1f}%")
-        print(f"{m}: {primary} " + ", ".join(cells))
+    per_condition = rep["conditions"] if "conditions" in rep else {None: rep}
+    for cond, one in per_condition.items():
+        for m, md in one["methods"].items():
+            cells = []
+            for lv, ld in md["levels"].items():
+                e = ld["metrics"].get(primary)
+                if e and e["value"] is not None:
+                    cells.append(f"{lv} {100 * e['value']:.1f}%")
+            print(f"{m}{f' [{cond}]' if cond else ''}: {primary} " + ", ".join(cells))
     print(f"report written to {args.out}")
     return 0

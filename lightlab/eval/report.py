@@ -41,7 +41,9 @@ def markdown(report: dict) -> str:
     """Readable tables: per-level metrics with CIs, summaries, comparisons, covariates, objects."""
     L = [r["level"] for r in report["levels"]]
     st = report["settings"]
-    lines = ["# lightlab robustness report", "",
+    title = "# lightlab robustness report" + (f": camera condition `{report['condition']}`"
+                                               if report.get("condition") else "")
+    lines = [title, "",
              f"Dataset: `{report['dataset']}`; reference level **{report['reference_level']}**; "
              f"baseline **{report['baseline']}**.",
              f"Bootstrap: {st['n_boot']} scene resamples, seed {st['boot_seed']}, {st['ci']}. "
@@ -182,3 +184,26 @@ def write_outputs(report: dict, out_dir: str | Path, plots: bool = True) -> None
     if plots:
         plot_curves(report, out_dir)
         plot_per_object(report, out_dir)
+
+
+def write_condition_index(reports: dict[str, dict], out_dir: str | Path) -> Path:
+    """``out_dir/report.md`` for a dataset of several camera conditions: the primary metric per
+    method, condition and level side by side, and a link to each condition's full report."""
+    out_dir = Path(out_dir)
+    lines = ["# lightlab robustness report: camera conditions", "",
+             "Each camera condition is evaluated along the light levels on its own (the same poses and "
+             "scenes, developed from the same renders); its full report, curves and CSVs are in its folder.", ""]
+    for cond, rep in reports.items():
+        metric = next((m for m in PLOT_METRICS if m in rep["metrics"]), next(iter(rep["metrics"])))
+        levels = [r["level"] for r in rep["levels"]]
+        lines += [f"## `{cond}` ([report]({cond}/report.md)): {metric}, % (95% CI)", "",
+                  "| method | " + " | ".join(levels) + " |", "|---" * (len(levels) + 1) + "|"]
+        for m, md in rep["methods"].items():
+            cells = []
+            for lv in levels:
+                e = md["levels"].get(lv, {}).get("metrics", {}).get(metric)
+                cells.append("n/a" if not e or e["value"] is None else
+                             f"{_fmt(e['value'])} [{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}]")
+            lines.append(f"| {m} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return atomic_write_text(out_dir / "report.md", "\n".join(lines) + "\n")

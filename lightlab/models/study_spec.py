@@ -15,12 +15,13 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from lightlab.bop.results import STUDY_DATASET_NAME
 from lightlab.errors import LightlabError, RecipeError
 from lightlab.eval.api import METRICS
 from lightlab.models.train import TrainConfig
 from lightlab.recipe.load import problems_from_validation, read_recipe_text, recipe_line_index
 
-DATASET_NAME = "lightlab"
+DATASET_NAME = STUDY_DATASET_NAME  # results files name the dataset "lightlab", whatever its folder
 
 
 class _Strict(BaseModel):

@@ -14,8 +14,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from lightlab import types as T
-from lightlab.camera.develop import develop_levels
-from lightlab.camera.exposure import fixed_exposure
+from lightlab.camera.develop import condition_exposures, develop_levels
 from lightlab.io.atomic import atomic_write_png
 from lightlab.pipeline.unit import render_view_inputs
 from lightlab.plan.build import plan_from_file
@@ -45,12 +44,14 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     vs = [scale_view(v, width) for v in scene.views[:views]]
     scene = dataclasses.replace(scene, views=tuple(vs))
     w, h = vs[0].width, vs[0].height
+    # the contact sheet shows the first camera condition (levels as columns)
     plan = dataclasses.replace(plan, width=w, height=h, K=vs[0].K, scenes=(scene,),
-                               probe=dataclasses.replace(plan.probe, spp=min(plan.probe.spp, 256)))
+                               probe=dataclasses.replace(plan.probe, spp=min(plan.probe.spp, 256)),
+                               conditions=plan.camera_conditions()[:1] if plan.conditions else ())
     choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
     set_variant(choice.variant)
     renderer = SceneRenderer(scene, plan.render, choice.variant, w, h)
-    fixed = fixed_exposure(plan.exposure, plan.lighting) if plan.exposure.mode == "fixed" else None
+    exposures = condition_exposures(plan)
     # a preview must show the sweep even where its low-spp probe is noisy: widen the tolerance
     loose = dataclasses.replace(plan, lighting=dataclasses.replace(plan.lighting, tolerance_ev=10.0)) \
         if plan.lighting else plan
@@ -60,10 +61,11 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
         vi = render_view_inputs(plan, scene, view, renderer)
         tiles, row_labels = [], []
         for image in develop_levels(loose, scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
-                                    fixed, {}):
+                                    exposures, {}):
             tiles.append(image.capture.rgb8)
             name = image.level.name if image.level else "abs"
-            row_labels.append(f"{name} {image.light_record['achieved_illuminance_lux']:.3g} lx  "
+            # "L1: 9.96 lx, clip 0.0%": the level name cannot run into the number
+            row_labels.append(f"{name}: {image.light_record['achieved_illuminance_lux']:.3g} lx, "
                               f"clip {100 * (image.stats.get('clip_frac') or 0):.1f}%")
         rows.append(tiles)
         labels.append(row_labels)

@@ -250,6 +250,8 @@ def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneS
         "key_to_ambient_stops": plan.lighting.key_to_ambient_stops if plan.lighting else None,
         "projector_fraction": plan.lighting.projector_fraction if plan.lighting else None,
         "exposure": asdict(plan.exposure),
+        # with several camera conditions each one's splits are test_<level><name> (absent: one condition)
+        **({"conditions": [asdict(c) for c in plan.conditions]} if plan.conditions else {}),
         "sensor": asdict(plan.sensor),
         "splits": sorted({n for s in units for n in plan.split_names(s.split)}),
         "scenes": len(units),
@@ -264,7 +266,7 @@ def _targets_split(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> str:
     at the reference level; visibility is geometric, so one level serves all levels."""
     bases = sorted({s.split for s in units})
     base = ([b for b in bases if b.startswith("test")] or bases)[0]
-    return base if plan.lighting is None else f"{base}_{plan.lighting.reference}"
+    return plan.output_split(base, plan.lighting.reference if plan.lighting else None, plan.camera_conditions()[0])
 
 
 # --------------------------------------------------------------------------- workers

@@ -27,15 +27,18 @@ def print_summary(plan: T.DatasetPlan, summary) -> None:
                        if k != "mitsuba_render_only")
     t.add_row("stages", stages or "-")
     if plan.lighting is not None:
+        several = len(plan.camera_conditions()) > 1
         for lv in plan.lighting.levels:
-            err = summary.calibration_error_ev.get(lv.name, [])
-            clip = summary.clip_frac.get(lv.name, [])
-            dark = summary.dark_frac.get(lv.name, [])
-            if not err:
-                continue
-            t.add_row(f"{lv.name} {lv.illuminance_lux:g} lux",
-                      f"achieved max |err| {np.max(np.abs(err)):.3f} EV; clipped {np.median(clip):.1%}, "
-                      f"dark {np.median(dark):.1%} (median per image)")
+            for cond in plan.camera_conditions():
+                key = T.condition_split_type(lv.name, cond, several)
+                err = summary.calibration_error_ev.get(key, [])
+                clip = summary.clip_frac.get(key, [])
+                dark = summary.dark_frac.get(key, [])
+                if not err:
+                    continue
+                label = f"{lv.name} {lv.illuminance_lux:g} lux" + (f", {cond.name}" if several else "")
+                t.add_row(label, f"achieved max |err| {np.max(np.abs(err)):.3f} EV; clipped {np.median(clip):.1%}, "
+                                 f"dark {np.median(dark):.1%} (median per image)")
     if summary.depth_clipped_px:
         t.add_row("depth", f"{summary.depth_clipped_px} px beyond the depth PNG range were clipped "
                   f"(raise output.depth_scale)")

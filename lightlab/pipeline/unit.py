@@ -21,8 +21,8 @@ from lightlab import types as T
 from lightlab.bop import layout
 from lightlab.bop.gt_info import compute_gt_info, quantize_depth
 from lightlab.bop.writer import SceneWriter
-from lightlab.camera.develop import develop_levels, plan_levels
-from lightlab.camera.exposure import Exposure, fixed_exposure
+from lightlab.camera.develop import condition_exposures, develop_levels
+from lightlab.camera.exposure import Exposure
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
 from lightlab.rendering.scene import SceneRenderer
@@ -40,9 +40,11 @@ class UnitResult:
     depth_clipped_px: int = 0
 
 
-def level_split_name(scene: T.SceneSpec, level: T.LightLevel | None) -> str:
-    """The output split of ``scene`` at ``level``: ``test_L3``, or ``test`` without levels."""
-    return layout.split_name(scene.split, level.name if level is not None else None)
+def output_split_name(plan: T.DatasetPlan, scene: T.SceneSpec, level: T.LightLevel | None,
+                      condition: T.CameraCondition) -> str:
+    """The output split of ``scene`` at ``level`` under ``condition``: ``test_L3`` (one
+    condition), ``test_L3auto`` (several), or ``test`` without levels."""
+    return plan.output_split(scene.split, level.name if level is not None else None, condition)
 
 
 @dataclass
@@ -90,10 +92,10 @@ class UnitOutput:
 
     plan: T.DatasetPlan
     scene: T.SceneSpec
-    fixed_exposure: Exposure | None  # None: auto exposure per image
+    exposures: dict[str, Exposure | None]  # per condition: its fixed exposure, or None (auto per image)
     render_record: dict  # renderer settings for scene_light.json
-    writers: dict[str | None, SceneWriter]  # by level name (None without levels)
-    result: UnitResult  # accumulates counts and per-level checks
+    writers: dict[str, SceneWriter]  # by output split name
+    result: UnitResult  # accumulates counts and per-split checks
     timings: dict[str, float]  # seconds per stage, accumulated
     on_image: Callable[[int], None] | None  # progress: called with the images written per view
 
@@ -105,11 +107,12 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
     plan, result, timings = out.plan, out.result, out.timings
     t = time.perf_counter()
     developed = develop_levels(plan, out.scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
-                               out.fixed_exposure, out.render_record)
+                               out.exposures, out.render_record)
     n_images = 0
     for image in developed:
         timings["camera"] += time.perf_counter() - t
-        key = image.level.name if image.level else None
+        split = output_split_name(plan, out.scene, image.level, image.condition)
+        key = layout.split_type(split)  # the summary's row: L3, or L3auto with several conditions
         if image.error_ev is not None:
             result.achieved_error_ev.setdefault(key, []).append(float(image.error_ev))
         result.clip_frac.setdefault(key, []).append(float(image.stats.get("clip_frac") or 0.0))
@@ -117,7 +120,7 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
 
         t = time.perf_counter()
         t_w2c_mm = np.asarray(view.t_w2c_m, float) * 1000.0
-        out.writers[key].add_image(
+        out.writers[split].add_image(
             view.im_id, view.K, view.R_w2c, t_w2c_mm, plan.output.depth_scale, gt_poses, vi.infos, vi.masks,
             vi.masks_visib, vi.depth_png, rgb_uint8=image.capture.rgb8,
             hdr_float32=image.radiance_nit.astype(np.float32) if plan.output.write_exr else None,
@@ -142,20 +145,17 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     renderer = SceneRenderer(scene, plan.render, variant, plan.width, plan.height)
     timings["scene_build"] += time.perf_counter() - t0
 
-    levels = plan_levels(plan)
-    # levels after the first hard-link their (byte-identical) depth and mask files to it
-    first_dir = layout.scene_dir(out_root, level_split_name(scene, levels[0]), scene.scene_id)
+    splits = plan.split_names(scene.split)  # every (level, condition), in development order
+    # splits after the first hard-link their (byte-identical) depth and mask files to it
+    first_dir = layout.scene_dir(out_root, splits[0], scene.scene_id)
     encode_cache: dict = {}
-    writers = {lv.name if lv else None: SceneWriter(out_root, level_split_name(scene, lv), scene.scene_id,
-                                                    geometry_from=first_dir if k > 0 else None,
-                                                    coco=plan.output.write_coco, dataset_name=plan.name,
-                                                    encode_cache=encode_cache)
-               for k, lv in enumerate(levels)}
-    fixed = fixed_exposure(plan.exposure, plan.lighting) if plan.exposure.mode == "fixed" else None
+    writers = {split: SceneWriter(out_root, split, scene.scene_id, geometry_from=first_dir if k > 0 else None,
+                                  coco=plan.output.write_coco, dataset_name=plan.name, encode_cache=encode_cache)
+               for k, split in enumerate(splits)}
     render_record = {"variant": variant, "spp": plan.render.spp, "max_depth": plan.render.max_depth,
                      "integrator": plan.render.integrator, "rfilter": plan.render.rfilter,
                      "mitsuba": renderer.mitsuba_version}
-    out = UnitOutput(plan, scene, fixed, render_record, writers, result, timings, on_image)
+    out = UnitOutput(plan, scene, condition_exposures(plan), render_record, writers, result, timings, on_image)
 
     output_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lightlab-output")
     pending = None

@@ -348,10 +348,18 @@ def _intrinsics(ctx: _Ctx, recipe: Recipe) -> np.ndarray:
     return K
 
 
+def _conditions(recipe: Recipe) -> tuple[T.CameraCondition, ...]:
+    """The recipe's camera conditions (empty: the single default one, with unchanged split names)."""
+    conds = recipe.camera.conditions or []
+    noise = recipe.camera.sensor.noise
+    return tuple(T.CameraCondition(c.name, c.exposure, noise if c.noise is None else c.noise) for c in conds)
+
+
 def _exposure(ctx: _Ctx, recipe: Recipe, lighting: T.LightingPlan | None) -> T.ExposureSettings:
     ex = recipe.camera.exposure
     fixed_level = ex.fixed.ev100_from_level
-    if ex.mode == "fixed" and ex.fixed.ev100 is None:
+    uses_fixed = ex.mode == "fixed" or any(c.exposure == "fixed" for c in recipe.camera.conditions or [])
+    if uses_fixed and ex.fixed.ev100 is None:
         if lighting is None:
             raise ctx.error(("camera", "exposure", "fixed"),
                             "fixed exposure without light levels needs an explicit EV100",
@@ -489,6 +497,7 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
         render=_settings(T.RenderSettings, recipe.render), probe=_settings(T.ProbeSpec, recipe.probe),
         lighting=lighting, exposure=_exposure(ctx, recipe, lighting),
         sensor=_settings(T.SensorSettings, recipe.camera.sensor), output=_settings(T.OutputSettings, recipe.output),
+        conditions=_conditions(recipe),
     )
 
 

@@ -172,6 +172,20 @@ class ExposureConfig(_Strict):
     auto: AutoExposureConfig = Field(default_factory=AutoExposureConfig)
 
 
+class ConditionConfig(_Strict):
+    """A camera condition: how the same renders are developed into one more set of splits."""
+
+    name: str = Field(pattern=r"^[A-Za-z][A-Za-z0-9]*$", description="a letter, then letters and digits; splits become test_L3<name>")
+    exposure: Literal["fixed", "auto"] = Field(description="fixed: metered once (camera.exposure.fixed); "
+                                                           "auto: metered per image (camera.exposure.auto)")
+    noise: bool | None = Field(None, description="sensor noise on/off (default: camera.sensor.noise)")
+
+
+def _condition_entry(v):
+    # shorthand: `auto` / `fixed` (noise from camera.sensor), or `autonoiseless`-style via a mapping
+    return {"name": v, "exposure": v} if isinstance(v, str) else v
+
+
 class SensorConfig(_Strict):
     noise: bool = Field(_SENSOR.noise, description="Poisson-Gaussian sensor noise on/off")
     full_well_e: float = Field(_SENSOR.full_well_e, gt=10, le=1e7)
@@ -194,6 +208,22 @@ class CameraConfig(_Strict):
     views: ViewsConfig = Field(default_factory=ViewsConfig)
     exposure: ExposureConfig = Field(default_factory=ExposureConfig)
     sensor: SensorConfig = Field(default_factory=SensorConfig)
+    conditions: list[ConditionConfig] | None = Field(
+        None, min_length=1, description="develop every render under several camera conditions, each into its own "
+        "splits: e.g. [auto, fixed] or [{name: auto, exposure: auto}, {name: clean, exposure: auto, noise: false}] "
+        "(default: one condition, camera.exposure.mode with camera.sensor.noise, splits test_L1..)")
+
+    @field_validator("conditions", mode="before")
+    @classmethod
+    def _condition_shorthand(cls, v):
+        return [_condition_entry(c) for c in v] if isinstance(v, list) else v
+
+    @field_validator("conditions")
+    @classmethod
+    def _unique_conditions(cls, v):
+        if v is not None and len({c.name for c in v}) != len(v):
+            raise ValueError("condition names must be unique")
+        return v
 
     @model_validator(mode="after")
     def _k(self):

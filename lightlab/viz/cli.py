@@ -20,7 +20,8 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("show", help="contact sheet of RGB images with GT overlays",
                               description="Draw visible-mask contours, projected 3D boxes and obj ids.")
     p.add_argument("dir", metavar="DIR", help="BOP dataset root")
-    p.add_argument("--split", default=None, help="split folder (default: the first test split)")
+    p.add_argument("--split", default=None, help="split folder (default: the reference level's test split, e.g. test_L3 or test_L3auto; "
+                        "else the first test split)")
     p.add_argument("--out", default=None, metavar="PNG", help="output PNG (default DIR/contact_sheet.png)")
     p.add_argument("--max-images", type=int, default=12, metavar="N", help="images on the sheet (default 12)")
     p.add_argument("--cols", type=int, default=4, help="tiles per row (default 4)")

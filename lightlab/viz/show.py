@@ -65,8 +65,12 @@ def _pick_split(ds, split: str | None) -> str:
     except DatasetError:
         info = {}
     ref = layout.info_reference_level(info)
-    if isinstance(ref, str) and layout.split_name("test", ref) in tests:
-        return layout.split_name("test", ref)
+    # with several camera conditions the reference level's splits are test_L3<condition>
+    conditions = [c.get("name", "") for c in info.get("conditions") or [] if isinstance(c, dict)] or [""]
+    if isinstance(ref, str):
+        for cond in conditions:
+            if layout.split_name("test", ref + cond) in tests:
+                return layout.split_name("test", ref + cond)
     return (tests or splits)[0]
 
 
@@ -134,7 +138,7 @@ def contact_sheet(dataset_root: str | Path, out_png: str | Path, split: str | No
     for k, (sid, im_id) in enumerate(items):
         x0 = (k % ncols) * tile_w
         y0 = (k // ncols) * (tile_h + TITLE_H_PX)
-        draw.text((x0 + 3, y0 + 2), f"{split} {layout.scene_dir_name(sid)}/{layout.image_file_name(im_id, '')}", fill=(255, 255, 255), font=font)
+        draw.text((x0 + 3, y0 + 2), f"{split} | scene {layout.scene_dir_name(sid)} | image {layout.image_file_name(im_id, '')}", fill=(255, 255, 255), font=font)
         img = first if k == 0 else _base_image(ds, split, sid, im_id)
         if img is None:
             continue
