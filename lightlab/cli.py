@@ -63,12 +63,25 @@ def allow_external_paths_flag(p) -> None:
 
 
 def cmd_render(args) -> int:
+    from lightlab.pipeline.estimate import CALIBRATE_ABOVE_PIXEL_SAMPLES, estimate_plan, over_limits, pixel_samples
     from lightlab.pipeline.run import Shard, render_plan
     from lightlab.pipeline.summary import print_summary
     from lightlab.plan.build import plan_from_file
+    from lightlab.rendering.variants import resolve_variant
 
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     shard = Shard.parse(args.shard) if args.shard else None
+    if not args.yes:
+        # a calibration view (a fraction of one real view) prices the run before it starts
+        big = pixel_samples(plan) > CALIBRATE_ABOVE_PIXEL_SAMPLES
+        variant = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path).variant if big else None
+        est = estimate_plan(plan, variant)
+        if shard is not None:
+            est.render_s = (est.render_s or 0.0) / shard.count
+        reasons = over_limits(est, args.workers)
+        if reasons:
+            raise LightlabError(f"{args.recipe}: this run is beyond what lightlab starts unasked: " + "; ".join(reasons),
+                                expected="a smaller plan, or --yes to start it anyway")
     summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
                           overwrite=args.overwrite, progress=not args.quiet)
     if args.quiet:  # one line for scripts and logs instead of the table
@@ -103,13 +116,19 @@ def cmd_check(args) -> int:
     raw, _ = read_recipe_text(args.recipe)
     if is_study_mapping(raw):
         return _check_study(args)
+    from lightlab.pipeline.estimate import describe, estimate_plan
+
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     n_img = sum(len(s.views) for s in plan.scenes)
     levels = len(plan.lighting.levels) if plan.lighting else 1
+    conditions = len(plan.camera_conditions())
     choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
-    print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels, "
-          f"{len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp, "
+    print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels"
+          + (f" x {conditions} camera conditions" if conditions > 1 else "")
+          + f", {len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp, "
           f"variant {choice.variant} ({choice.reason})")
+    for line in describe(estimate_plan(plan, None if args.no_calibration else choice.variant)):
+        print("  " + line)
     return 0
 
 
@@ -191,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard", help="render part i of n (e.g. 0/4); merge with `lightlab merge`")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset from a different recipe")
     p.add_argument("--quiet", action="store_true", help="no progress bar, and a one-line summary instead of the table")
+    p.add_argument("--yes", action="store_true",
+                   help="start even when the estimate (time > 24 h, or memory > 80 %% of RAM) says it is huge; "
+                        "also skips the calibration view that makes the estimate")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("merge", help="merge shard folders (rendered with --shard) into one dataset")
@@ -200,20 +222,23 @@ def build_parser() -> argparse.ArgumentParser:
     common_overrides(p)
     p.set_defaults(func=cmd_merge)
 
-    p = sub.add_parser("check", help="validate a recipe (or a study YAML and its dataset recipe) and plan it "
-                                     "without rendering")
+    p = sub.add_parser("check", help="validate a recipe (or a study YAML and its dataset recipe), plan it, and "
+                                     "estimate its cost (time, disk, memory) and obvious mistakes")
     p.add_argument("recipe")
     common_overrides(p)
+    p.add_argument("--no-calibration", action="store_true",
+                   help="skip the small calibration render (no time, disk or clipping estimate)")
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("preview", help="low-spp contact sheet: views as rows, light levels as columns")
-    p.add_argument("recipe")
-    p.add_argument("--out", default=None, help="PNG path (default: <recipe stem>_preview.png)")
-    p.add_argument("--views", type=int, default=3)
-    p.add_argument("--spp", type=int, default=8)
-    p.add_argument("--width", type=int, default=256, help="tile width in px (height keeps the aspect)")
-    p.add_argument("--variant", default=None)
-    p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    p.add_argument("recipe", help="recipe YAML")
+    p.add_argument("--out", default=None, metavar="PNG", help="PNG path (default: out/<recipe stem>-preview.png)")
+    p.add_argument("--views", type=positive_int, default=3, help="views of the first scene, one row each (default 3)")
+    p.add_argument("--spp", type=positive_int, default=8, help="samples per pixel of the preview (default 8)")
+    p.add_argument("--width", type=positive_int, default=256, help="tile width in px; height keeps the aspect (default 256)")
+    p.add_argument("--variant", default=None, help="Mitsuba variant (default: the recipe's render.variant)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override any recipe value by its dotted path (repeatable)")
     allow_external_paths_flag(p)
     p.set_defaults(func=cmd_preview)
 

@@ -25,7 +25,7 @@ def test_preview_grid_shape(tmp_path, capsys):
 
 
 def test_scale_view_keeps_principal_point_convention():
-    from lightlab.pipeline.preview import scale_view
+    from lightlab.plan.views import scale_view
     from lightlab.types import ViewSpec
 
     K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])

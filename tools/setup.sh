@@ -27,7 +27,14 @@ command -v "${CC:-cc}" >/dev/null || command -v gcc >/dev/null || pkgs+=(gcc lib
 if [ "${#pkgs[@]}" -eq 0 ]; then
   :
 elif [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
-  echo "setup: installing ${pkgs[*]} (libllvm19: Mitsuba's LLVM variants; gcc: the SimAM kernel)"
+  why=()
+  for p in "${pkgs[@]}"; do
+    case "$p" in
+      libllvm19) why+=("libllvm19: Mitsuba's LLVM variants") ;;
+      gcc) why+=("gcc: the SimAM inference kernel") ;;
+    esac
+  done
+  echo "setup: installing ${pkgs[*]} ($(IFS=';'; echo "${why[*]}" | sed 's/;/; /g'))"
   apt-get update -qq >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${pkgs[@]}" >/dev/null \
     || echo "setup: warning: could not install ${pkgs[*]}; lightlab falls back to scalar_rgb / eager SimAM"
 else
@@ -38,6 +45,8 @@ fi
 if ! "$PY" -c "import lightlab, mitsuba, torch, pytest" >/dev/null 2>&1 \
    || ! "$PY" -m pip show lightlab >/dev/null 2>&1; then
   echo "setup: pip install -e '.[eval,test]'"
-  "$PY" -m pip install -q --disable-pip-version-check -e ".[eval,test]" 2>&1 | grep -v "^WARNING: Location" || true
+  # root in a container/CI is expected here: silence pip's root-user warning
+  PIP_ROOT_USER_ACTION=ignore "$PY" -m pip install -q --disable-pip-version-check -e ".[eval,test]" 2>&1 \
+    | grep -v "^WARNING: Location" || true
   "$PY" -c "import lightlab, mitsuba, torch" || { echo "setup: pip install failed"; exit 1; }
 fi

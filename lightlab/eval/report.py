@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from pathlib import Path
 
 import matplotlib
@@ -18,10 +19,35 @@ CSV_COLUMNS = ("method", "level", "metric", "value", "ci_low", "ci_high", "n")
 PLOT_METRICS = ("add_0.1d", "ad_0.1d", "adds_0.1d", "prj_5", "ad_auc_10cm", "mssd_ar", "mspd_ar", "ar_mssd_mspd")
 
 
+MIN_SCENES_FOR_CI = 5  # with fewer scenes a scene bootstrap has too few distinct resamples to mean much
+GLOSSARY = [
+    "**mA**: mean accuracy over the levels. **A_min**: the worst level's accuracy (its level in brackets).",
+    "**mRR dark / bright**: mean relative robustness, the mean over the levels below / above the reference of "
+    "accuracy there divided by the reference level's accuracy (100 % = no loss).",
+    "**AURC**: area under the accuracy-vs-EV100 curve divided by the EV100 span (a mean accuracy weighted by "
+    "stops); **rAURC** = AURC / reference accuracy.",
+    "**useful range**: the width in stops of EV100, around the reference, over which the curve (linear between "
+    "levels) stays >= 90 % of the reference accuracy; a lower bound when it never drops that far.",
+    "**CE**: corruption error, sum over levels of (1 - accuracy) of the method over that of the baseline; "
+    "**relCE**: the same with the drops from each one's reference accuracy.",
+    "**b / c** (McNemar): targets the baseline gets right and the method wrong / the reverse; **p_holm**: Holm-"
+    "adjusted over the family named in the heading.",
+]
+
+
 def _fmt(v, pct: bool = True) -> str:
+    """Percent with one decimal for rates (fractions in the data), two decimals otherwise."""
     if v is None:
         return "n/a"
     return f"{100 * v:.1f}" if pct else f"{v:.2f}"
+
+
+def _lux(v) -> str:
+    """Illuminance in lux with 4 significant digits, written out (``10000``, ``9.963``), or n/a."""
+    if v is None:
+        return "n/a"
+    digits = max(0, 3 - int(math.floor(math.log10(abs(float(v)))))) if float(v) else 0
+    return f"{float(v):.{digits}f}"
 
 
 def csv_text(report: dict) -> str:
@@ -49,11 +75,17 @@ def markdown(report: dict) -> str:
              f"Bootstrap: {st['n_boot']} scene resamples, seed {st['boot_seed']}, {st['ci']}. "
              f"Units: {st['n_units']} target instances in {st['n_scenes']} scenes. Image size {st['image_size_px']} px.",
              f"AUC convention: **{st['auc_convention']}** (t_max {st['auc_t_max_mm']:.0f} mm). "
-             f"VSD not computed: `ar_mssd_mspd` = (AR_MSSD + AR_MSPD)/2, not BOP AR. Recall values in %.", "",
-             "## Levels", "", "| level | split | lux | EV100 |", "|---|---|---|---|"]
+             f"VSD not computed: `ar_mssd_mspd` = (AR_MSSD + AR_MSPD)/2, not BOP AR. "
+             "Recalls, ARs, AUCs and their intervals are in % everywhere in this report (fractions in "
+             "robustness.csv/json); medians are in their units (mm, deg).", ""]
+    if st["n_scenes"] < MIN_SCENES_FOR_CI:
+        n = st["n_scenes"]
+        lines += [f"> **Warning:** only {n} scene(s): the scene bootstrap has at most {math.comb(2 * n - 1, n)} "
+                  "distinct resamples, so its intervals are not meaningful (with one scene they collapse to the "
+                  f"point value). Use >= {MIN_SCENES_FOR_CI} test scenes.", ""]
+    lines += ["## Levels", "", "| level | split | lux | EV100 |", "|---|---|---|---|"]
     for r in report["levels"]:
-        lines.append(f"| {r['level']} | {r['split']} | {r['lux'] if r['lux'] is not None else 'n/a'} | "
-                     f"{_fmt(r['ev100'], False)} |")
+        lines.append(f"| {r['level']} | {r['split']} | {_lux(r['lux'])} | {_fmt(r['ev100'], False)} |")
     metrics = list(report["metrics"])
     for m, md in report["methods"].items():
         lines += ["", f"## {m}", "", "| metric | " + " | ".join(L) + " |", "|---" * (len(L) + 1) + "|"]
@@ -86,11 +118,11 @@ def markdown(report: dict) -> str:
                         else "- | - | - | -")
                 lines.append(f"| {lv} | {name} | {_fmt(e['diff'])} | [{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}] | {tail} |")
     lines += ["", "## Covariates per level (scene_light.json medians)", "",
-              "| level | achieved lux | clip_frac | dark_frac | DR captured (stops) |", "|---|---|---|---|---|"]
+              "| level | achieved lux | clipped % | dark % | DR captured (stops) |", "|---|---|---|---|---|"]
     for lv in L:
         c = report["covariates"][lv]
-        lines.append(f"| {lv} | {c['achieved_lux_median']} | {c['clip_frac_median']} | {c['dark_frac_median']} | "
-                     f"{c['dr_captured_stops_median']} |")
+        lines.append(f"| {lv} | {_lux(c['achieved_lux_median'])} | {_fmt(c['clip_frac_median'])} | "
+                     f"{_fmt(c['dark_frac_median'])} | {_fmt(c['dr_captured_stops_median'], False)} |")
     lines += ["", "## Per object", "", "| method | level | obj | add_0.1d | ad_0.1d | mssd_ar | mspd_ar |",
               "|---|---|---|---|---|---|---|"]
     for m, per in report["per_object"].items():
@@ -98,6 +130,7 @@ def markdown(report: dict) -> str:
             for obj, vals in objs.items():
                 lines.append(f"| {m} | {lv} | {obj} | " + " | ".join(_fmt(vals.get(k)) for k in
                                                                      ("add_0.1d", "ad_0.1d", "mssd_ar", "mspd_ar")) + " |")
+    lines += ["", "## Glossary", ""] + [f"- {g}" for g in GLOSSARY]
     return "\n".join(lines) + "\n"
 
 
@@ -121,25 +154,27 @@ def plot_curves(report: dict, out_dir: Path) -> list[Path]:
     for name in PLOT_METRICS:
         if name not in report["metrics"]:
             continue
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig, ax = plt.subplots(figsize=(7.5, 4))
         for m, md in report["methods"].items():
             pts = [(x, md["levels"][r["level"]]["metrics"][name]) for x, r in zip(xs, levels) if r["level"] in md["levels"]]
             if not pts:
                 continue
             x = [p[0] for p in pts]
-            y = [p[1]["value"] for p in pts]
-            lo = [p[1]["ci_low"] if p[1]["ci_low"] is not None else p[1]["value"] for p in pts]
-            hi = [p[1]["ci_high"] if p[1]["ci_high"] is not None else p[1]["value"] for p in pts]
-            ax.plot(x, y, marker="o", label=m)
-            ax.fill_between(x, lo, hi, alpha=0.2)
+            # % like the tables; a rate's interval cannot leave [0, 100]
+            y = [100 * p[1]["value"] for p in pts]
+            lo = [100 * max(0.0, p[1]["ci_low"] if p[1]["ci_low"] is not None else p[1]["value"]) for p in pts]
+            hi = [100 * min(1.0, p[1]["ci_high"] if p[1]["ci_high"] is not None else p[1]["value"]) for p in pts]
+            line, = ax.plot(x, y, marker="o", label=m)
+            ax.fill_between(x, lo, hi, alpha=0.2, color=line.get_color())
         ax.set_xlabel(xlabel)
-        ax.set_ylabel(f"{name} (fraction)")
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylabel(f"{name} (%)")
+        ax.set_ylim(-2, 102)
         ax.set_xticks(xs)
         ax.set_xticklabels([f"{r['level']}\n{r['lux']:g} lx" if r["lux"] else r["level"] for r in levels])
-        ax.set_title(f"{name} vs light level (95% scene-bootstrap CI)")
+        ax.set_title(f"{name} vs light level (95% scene-bootstrap CI)" + (
+            f", camera {report['condition']}" if report.get("condition") else ""), fontsize=10)
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)  # never over a line
         fig.tight_layout()
         p = out_dir / f"curve_{name}.png"
         atomic_write_bytes(p, _png(fig))
@@ -160,13 +195,14 @@ def plot_per_object(report: dict, out_dir: Path, metric: str = "ad_0.1d") -> Pat
         objs = sorted({o for lv in lvls for o in per[m][lv]}, key=int)
         width = 0.8 / max(1, len(lvls))
         for i, lv in enumerate(lvls):
-            vals = [per[m][lv].get(o, {}).get(metric) or 0.0 for o in objs]
+            vals = [100 * (per[m][lv].get(o, {}).get(metric) or 0.0) for o in objs]
             ax.bar(np.arange(len(objs)) + i * width, vals, width, label=lv)
         ax.set_xticks(np.arange(len(objs)) + 0.4 - width / 2)
         ax.set_xticklabels([f"obj {o}" for o in objs])
-        ax.set_ylim(0, 1.02)
-        ax.set_title(f"{m}: {metric}")
-        ax.legend(fontsize=7)
+        ax.set_ylim(0, 102)
+        ax.set_ylabel(f"{metric} (%)")
+        ax.set_title(f"{m}: {metric} per object (point values)", fontsize=9)
+    axes[0][-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False, title="level")
     fig.tight_layout()
     p = out_dir / f"per_object_{metric}.png"
     atomic_write_bytes(p, _png(fig))

@@ -18,21 +18,16 @@ from lightlab.camera.develop import condition_exposures, develop_levels
 from lightlab.io.atomic import atomic_write_png
 from lightlab.pipeline.unit import render_view_inputs
 from lightlab.plan.build import plan_from_file
+from lightlab.plan.views import scale_view
 from lightlab.rendering.backend import set_variant
 from lightlab.rendering.scene import SceneRenderer
 from lightlab.rendering.variants import resolve_variant
 
 
-def scale_view(view: T.ViewSpec, width: int) -> T.ViewSpec:
-    """The same view at another resolution (OpenCV pixel centres: u' = s(u + 0.5) - 0.5)."""
-    s = width / view.width
-    height = max(8, int(round(view.height * s)))
-    K = view.K.astype(float).copy()
-    K[0, 0] *= s
-    K[1, 1] *= s
-    K[0, 2] = s * (K[0, 2] + 0.5) - 0.5
-    K[1, 2] = s * (K[1, 2] + 0.5) - 0.5
-    return dataclasses.replace(view, K=K, width=width, height=height)
+def default_preview_path(recipe_path: str | Path) -> Path:
+    """``out/<recipe stem>-preview.png`` under the working directory (``out/`` is where renders go
+    too, and is ignored by git), not beside the recipe or loose in the working directory."""
+    return Path("out") / f"{Path(recipe_path).stem}-preview.png"
 
 
 def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: int = 8, width: int = 256,
@@ -78,6 +73,6 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
             x, y = pad + c * (w + pad), pad + r * (h + band + pad)
             draw.text((x + 2, y + 2), text, fill=(230, 230, 230))
             sheet.paste(Image.fromarray(tile), (x, y + band))
-    out = Path(out_png) if out_png else Path(Path(recipe_path).stem + "_preview.png")
+    out = Path(out_png) if out_png else default_preview_path(recipe_path)
     atomic_write_png(out, np.asarray(sheet))
     return out

@@ -11,12 +11,14 @@ object sizes in the image even instead of favouring small, distant objects.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from lightlab.errors import LightlabError
 from lightlab.plan.geometry import look_at_w2c, project_points
+from lightlab.types import ViewSpec
 
 
 def _range(value, name: str, lo: float | None = None, hi: float | None = None,
@@ -154,3 +156,15 @@ def views_cover_objects(K, width: int, height: int, R_w2c, t_w2c_m, points_world
         raise LightlabError("min_fraction must be in [0, 1]", where="min_fraction",
                             expected="0 <= min_fraction <= 1", found=repr(min_fraction))
     return fraction_in_view(K, width, height, R_w2c, t_w2c_m, points_world) >= float(min_fraction)
+
+
+def scale_view(view: ViewSpec, width: int) -> ViewSpec:
+    """The same view at another resolution (OpenCV pixel centres: u' = s(u + 0.5) - 0.5)."""
+    s = width / view.width
+    height = max(8, int(round(view.height * s)))
+    K = view.K.astype(float).copy()
+    K[0, 0] *= s
+    K[1, 1] *= s
+    K[0, 2] = s * (K[0, 2] + 0.5) - 0.5
+    K[1, 2] = s * (K[1, 2] + 0.5) - 0.5
+    return dataclasses.replace(view, K=K, width=width, height=height)
