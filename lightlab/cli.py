@@ -156,8 +156,12 @@ def _check_study(args) -> int:
 
 
 def cmd_schema(args) -> int:
+    from lightlab.recipe.reference import recipe_reference_markdown
     from lightlab.recipe.schema import Recipe
 
+    if args.markdown:
+        print(recipe_reference_markdown())
+        return 0
     schema = Recipe.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "lightlab recipe"
@@ -242,7 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     allow_external_paths_flag(p)
     p.set_defaults(func=cmd_preview)
 
-    p = sub.add_parser("schema", help="print the JSON Schema of recipes (for editors)")
+    p = sub.add_parser("schema", help="print the JSON Schema of recipes (for editors), or --markdown a readable "
+                                      "reference of every key with its unit, default and bounds")
+    p.add_argument("--markdown", action="store_true", help="a Markdown reference instead of JSON Schema")
     p.set_defaults(func=cmd_schema)
 
     p = sub.add_parser("objects", help="list built-in objects, materials, envmaps and patterns")

@@ -102,11 +102,12 @@ class ObjectEntry(_Strict):
 class DistractorEntry(_Strict):
     """Unannotated clutter: rendered and occluding, never in scene_gt."""
 
-    builtin: str | None = None
-    mesh: str | None = None
-    unit: Literal["m", "mm"] | None = None
-    count: int = Field(1, ge=0, le=50)
-    material: MaterialRef | None = None
+    builtin: str | None = Field(None, description="name in lightlab's object library (see `lightlab objects`)")
+    mesh: str | None = Field(None, description="mesh file trimesh reads (PLY, OBJ, GLB, STL), relative to the recipe")
+    unit: Literal["m", "mm"] | None = Field(None, description="length unit of the mesh file (required with mesh)")
+    count: int = Field(1, ge=0, le=50, description="instances per scene (0 disables the entry)")
+    material: MaterialRef | None = Field(None,
+        description="material (preset name or parameters); default: the object's own")
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -137,16 +138,17 @@ class SceneConfig(_Strict):
 
 
 class IntrinsicsConfig(_Strict):
-    fx: float = Field(gt=0)
-    fy: float = Field(gt=0)
-    cx: float
-    cy: float
+    fx: float = Field(gt=0, description="focal length along x in px")
+    fy: float = Field(gt=0, description="focal length along y in px")
+    cx: float = Field(description="principal point x in px (centred: W/2 - 0.5)")
+    cy: float = Field(description="principal point y in px (centred: H/2 - 0.5)")
 
 
 class ViewsConfig(_WithRanges):
     distance_m: tuple[float, float] = Field((0.45, 0.7), description="camera distance to the look-at point")
     elevation_deg: tuple[float, float] = Field((25.0, 65.0), description="above the table plane (90 = top-down)")
-    azimuth_deg: tuple[float, float] = Field((0.0, 360.0))
+    azimuth_deg: tuple[float, float] = Field((0.0, 360.0),
+        description="camera azimuth about world Z in deg ([min, max])")
     roll_deg: tuple[float, float] = Field((-10.0, 10.0), description="in-plane rotation about the optical axis")
     look_at_jitter_m: float = Field(0.01, ge=0.0, le=1.0, description="radius of the look-at jitter ball")
 
@@ -157,25 +159,36 @@ class FixedExposureConfig(_Strict):
 
 
 class AutoExposureConfig(_Strict):
-    metering: Literal["iso", "target_key"] = _EXPOSURE.metering
-    region: Literal["average", "center", "object"] = _EXPOSURE.metering_region
-    target_key: float = Field(_EXPOSURE.target_key, gt=0, lt=1)
-    bias_ev: float = Field(_EXPOSURE.bias_ev, ge=-10, le=10)
-    t_range_s: tuple[float, float] = _EXPOSURE.t_range_s
-    iso_range: tuple[float, float] = _EXPOSURE.iso_range
-    f_number: float = Field(_EXPOSURE.f_number, gt=0.5, le=64)
+    metering: Literal["iso", "target_key"] = Field(_EXPOSURE.metering,
+        description="iso: EV100 = log2(8 L_key) (ISO 2720 reflected meter, K = 12.5); target_key: place L_key at "
+                    "target_key of saturation")
+    region: Literal["average", "center", "object"] = Field(_EXPOSURE.metering_region,
+        description="where L_key is metered: average (log-average of the frame), center (centre-weighted), object"
+                    " (the objects' visible pixels)")
+    target_key: float = Field(_EXPOSURE.target_key, gt=0, lt=1,
+        description="with metering target_key: the metered luminance as a fraction of saturation (0-1)")
+    bias_ev: float = Field(_EXPOSURE.bias_ev, ge=-10, le=10,
+        description="exposure compensation in EV (stops): + brighter images")
+    t_range_s: tuple[float, float] = Field(_EXPOSURE.t_range_s,
+        description="shutter time limits [min, max] in s; time is spent first, then gain")
+    iso_range: tuple[float, float] = Field(_EXPOSURE.iso_range, description="ISO (gain x 100) limits [min, max]")
+    f_number: float = Field(_EXPOSURE.f_number, gt=0.5, le=64,
+        description="aperture N (fixed), the f-number in EV = log2(N^2 / t)")
 
 
 class ExposureConfig(_Strict):
     mode: Literal["fixed", "auto"] = Field(_EXPOSURE.mode, description="fixed: metered once at the reference level")
-    fixed: FixedExposureConfig = Field(default_factory=FixedExposureConfig)
-    auto: AutoExposureConfig = Field(default_factory=AutoExposureConfig)
+    fixed: FixedExposureConfig = Field(default_factory=FixedExposureConfig,
+        description="settings of fixed exposure (one EV100 for every image)")
+    auto: AutoExposureConfig = Field(default_factory=AutoExposureConfig,
+        description="settings of auto exposure (metered per image)")
 
 
 class ConditionConfig(_Strict):
     """A camera condition: how the same renders are developed into one more set of splits."""
 
-    name: str = Field(pattern=r"^[A-Za-z][A-Za-z0-9]*$", description="a letter, then letters and digits; splits become test_L3<name>")
+    name: str = Field(pattern=r"^[A-Za-z][A-Za-z0-9]*$",
+        description="a letter, then letters and digits; splits become test_L3<name>")
     exposure: Literal["fixed", "auto"] = Field(description="fixed: metered once (camera.exposure.fixed); "
                                                            "auto: metered per image (camera.exposure.auto)")
     noise: bool | None = Field(None, description="sensor noise on/off (default: camera.sensor.noise)")
@@ -188,26 +201,40 @@ def _condition_entry(v):
 
 class SensorConfig(_Strict):
     noise: bool = Field(_SENSOR.noise, description="Poisson-Gaussian sensor noise on/off")
-    full_well_e: float = Field(_SENSOR.full_well_e, gt=10, le=1e7)
-    read_noise_e: float = Field(_SENSOR.read_noise_e, ge=0, le=1000)
-    adc_bits: int = Field(_SENSOR.adc_bits, ge=8, le=16)
-    black_level_dn: int = Field(_SENSOR.black_level_dn, ge=0, le=4096)
-    prnu: float = Field(_SENSOR.prnu, ge=0, le=0.2)
-    white_balance_rgb: tuple[float, float, float] = _SENSOR.white_balance_rgb
-    tone: Literal["srgb", "smoothstep", "reinhard", "linear"] = _SENSOR.tone
-    glare_eta: float = Field(_SENSOR.glare_eta, ge=0, le=0.5)
-    glare_p: float = Field(_SENSOR.glare_p, gt=0, le=10)
-    vignetting: Literal["none", "cos4"] = _SENSOR.vignetting
+    full_well_e: float = Field(_SENSOR.full_well_e, gt=10, le=1e7,
+        description="full-well capacity in electrons (shot noise = sqrt of the electrons collected)")
+    read_noise_e: float = Field(_SENSOR.read_noise_e, ge=0, le=1000,
+        description="read noise in electrons (RMS), before gain")
+    adc_bits: int = Field(_SENSOR.adc_bits, ge=8, le=16, description="ADC bit depth of the raw values")
+    black_level_dn: int = Field(_SENSOR.black_level_dn, ge=0, le=4096,
+        description="black level offset in DN of the raw values")
+    prnu: float = Field(_SENSOR.prnu, ge=0, le=0.2,
+        description="photo-response non-uniformity: relative gain spread per pixel (a fixed pattern)")
+    white_balance_rgb: tuple[float, float, float] = Field(_SENSOR.white_balance_rgb,
+        description="white-balance gains per channel (linear)")
+    tone: Literal["srgb", "smoothstep", "reinhard", "linear"] = Field(_SENSOR.tone,
+        description="tone curve from linear to 8-bit: srgb, smoothstep, reinhard or linear")
+    glare_eta: float = Field(_SENSOR.glare_eta, ge=0, le=0.5,
+        description="veiling glare: fraction of the light spread by the lens PSF (0 = none)")
+    glare_p: float = Field(_SENSOR.glare_p, gt=0, le=10,
+        description="veiling glare PSF exponent p in (1 + (r/r0)^2)^(-p/2)")
+    vignetting: Literal["none", "cos4"] = Field(_SENSOR.vignetting,
+        description="optical vignetting: none, or cos^4 falloff of the off-axis angle")
 
 
 class CameraConfig(_Strict):
-    width: int = Field(640, ge=8, le=8192)
-    height: int = Field(480, ge=8, le=8192)
+    width: int = Field(640, ge=8, le=8192, description="image width in px")
+    height: int = Field(480, ge=8, le=8192, description="image height in px")
     fov_deg: float | None = Field(None, gt=1, lt=170, description="horizontal field of view (or give intrinsics)")
-    intrinsics: IntrinsicsConfig | None = None
-    views: ViewsConfig = Field(default_factory=ViewsConfig)
-    exposure: ExposureConfig = Field(default_factory=ExposureConfig)
-    sensor: SensorConfig = Field(default_factory=SensorConfig)
+    intrinsics: IntrinsicsConfig | None = Field(None,
+        description="explicit pinhole intrinsics fx, fy, cx, cy in px (OpenCV: integer coordinates are pixel "
+                    "centres)")
+    views: ViewsConfig = Field(default_factory=ViewsConfig,
+        description="how camera poses are sampled on a shell around the objects")
+    exposure: ExposureConfig = Field(default_factory=ExposureConfig,
+        description="exposure policy (fixed or auto) and its settings")
+    sensor: SensorConfig = Field(default_factory=SensorConfig,
+        description="sensor noise, ADC, tone curve and optics of the simulated camera")
     conditions: list[ConditionConfig] | None = Field(
         None, min_length=1, description="develop every render under several camera conditions, each into its own "
         "splits: e.g. [auto, fixed] or [{name: auto, exposure: auto}, {name: clean, exposure: auto, noise: false}] "
@@ -241,15 +268,19 @@ ABSOLUTE_STRENGTH_KEY = {"envmap": "scale", "sunsky": "scale", "point": "intensi
 class LightConfig(_WithRanges):
     """One emitter. Placement ranges are drawn per scene around the objects."""
 
-    type: Literal["envmap", "sunsky", "sun", "point", "spot", "directional", "projector", "area"]
+    type: Literal["envmap", "sunsky", "sun", "point", "spot", "directional", "projector", "area"] = Field(
+        description="emitter type: envmap (HDR lat-long map), sunsky, sun, point, spot, directional, projector, "
+                    "area")
     # envmap
     map: str | None = Field(None, description="envmap: builtin map name (studio, overcast, sunsky, dimroom)")
     file: str | None = Field(None, description="envmap: an equirectangular EXR file, relative to the recipe")
     yaw_deg: tuple[float, float] = Field((0.0, 360.0), description="envmap/sunsky rotation about world Z")
     # placement (point, spot, projector, area, sun/directional/sunsky use elevation+azimuth only)
     distance_m: tuple[float, float] = Field((1.0, 1.5), description="distance from the objects")
-    elevation_deg: tuple[float, float] = Field((30.0, 70.0))
-    azimuth_deg: tuple[float, float] = Field((0.0, 360.0))
+    elevation_deg: tuple[float, float] = Field((30.0, 70.0),
+        description="light elevation above the table plane in deg, drawn per scene ([min, max])")
+    azimuth_deg: tuple[float, float] = Field((0.0, 360.0),
+        description="light azimuth about world Z in deg, drawn per scene ([min, max])")
     # strength when the recipe has no `levels` (absolute mode); with levels it is calibrated
     intensity_cd: float | None = Field(None, gt=0, description="point/spot on-axis intensity")
     irradiance_lux: float | None = Field(None, gt=0, description="sun/directional/projector (at 1 m)")
@@ -259,13 +290,15 @@ class LightConfig(_WithRanges):
     cct_k: tuple[float, float] | None = Field(None, description="correlated colour temperature (lamps), K")
     color_rgb: tuple[float, float, float] | None = Field(None, description="linear RGB (normalised to Y = 1)")
     # shapes of the beam
-    cutoff_deg: float = Field(25.0, gt=0.5, lt=90)
-    beam_width_deg: float | None = Field(None, gt=0.1, lt=90)
+    cutoff_deg: float = Field(25.0, gt=0.5, lt=90,
+        description="spot: half angle of the cone in deg (no light outside)")
+    beam_width_deg: float | None = Field(None, gt=0.1, lt=90,
+        description="spot: half angle of full intensity in deg, falling off to cutoff_deg (default 3/4 of cutoff)")
     fov_deg: float = Field(30.0, gt=1, lt=170, description="projector field of view")
     pattern: str | None = Field(None, description="projector: stripes | dots | checker | a PNG/EXR file")
     size_m: tuple[float, float] = Field((0.3, 0.3), description="area light rectangle size")
-    turbidity: float = Field(3.0, ge=1, le=10)
-    ground_albedo: float = Field(0.3, ge=0, le=1)
+    turbidity: float = Field(3.0, ge=1, le=10, description="sunsky: atmospheric turbidity (1 clear - 10 hazy)")
+    ground_albedo: float = Field(0.3, ge=0, le=1, description="sunsky: ground albedo (0-1)")
 
     @field_validator("cct_k", mode="before")
     @classmethod
@@ -310,7 +343,8 @@ class GroupConfig(_Strict):
 
     role: Literal["ambient", "key", "projector"] | None = Field(
         None, description="defaults to the group's name when it is ambient, key or projector")
-    lights: list[LightConfig] = Field(min_length=1)
+    lights: list[LightConfig] = Field(min_length=1,
+        description="the emitters of the group (rendered together at unit scale, scaled per level)")
 
 
 LEVEL_NAME = re.compile(r"^[A-Za-z0-9]+$")
@@ -361,7 +395,7 @@ class LightingConfig(_Strict):
 
 class RenderConfig(_Strict):
     variant: str = Field(_RENDER.variant, description="auto | llvm_ad_rgb | scalar_rgb | cuda_ad_rgb | ...spectral")
-    spp: int = Field(_RENDER.spp, ge=1, le=65536)
+    spp: int = Field(_RENDER.spp, ge=1, le=65536, description="samples per pixel of each light-group render")
     max_depth: int = Field(_RENDER.max_depth, ge=1, le=256, description="path depth; glass needs >= 8")
     rfilter: Literal["box", "gaussian"] = Field(
         _RENDER.rfilter, description="box is bit-reproducible; gaussian splats across pixels with atomic adds whose "
@@ -370,32 +404,46 @@ class RenderConfig(_Strict):
 
 class ProbeConfig(_Strict):
     spp: int = Field(_PROBE.spp, ge=16, le=1 << 20, description="probe samples per estimate (small film: cheap)")
-    radius_m: float = Field(_PROBE.radius_m, gt=0, le=0.5)
-    tolerance_ev: float = Field(_PROBE.tolerance_ev, gt=0, le=2)
-    hide_objects: bool = _PROBE.hide_objects
+    radius_m: float = Field(_PROBE.radius_m, gt=0, le=0.5,
+        description="radius of the white Lambertian probe disk in m, placed at the objects' centre")
+    tolerance_ev: float = Field(_PROBE.tolerance_ev, gt=0, le=2,
+        description="largest accepted |achieved - target| illuminance error in EV before a level is an error")
+    hide_objects: bool = Field(_PROBE.hide_objects,
+        description="measure with the objects hidden (their shadows and reflections excluded)")
 
 
 class OutputConfig(_Strict):
     delta_mm: float = Field(_OUTPUT.delta_mm, gt=0, le=1000, description="bop19 visibility tolerance")
-    depth_scale: float = Field(_OUTPUT.depth_scale, gt=0, le=100, description="mm per depth PNG unit (0.1 -> max 6.55 m)")
+    depth_scale: float = Field(_OUTPUT.depth_scale, gt=0, le=100,
+        description="mm per depth PNG unit (0.1 -> max 6.55 m)")
     write_exr: bool = Field(_OUTPUT.write_exr, description="also write linear float32 radiance to hdr/")
-    write_coco: bool = _OUTPUT.write_coco
+    write_coco: bool = Field(_OUTPUT.write_coco,
+        description="also write scene_gt_coco.json (COCO boxes and RLE masks) per scene")
 
 
 class Recipe(_Strict):
     """A lightlab recipe: everything needed to render one BOP dataset."""
 
     name: str = Field(description="dataset name: letters and digits only (BOP file-name rules)")
-    seed: int = Field(0, ge=0, lt=2**63)
+    seed: int = Field(0, ge=0, lt=2**63,
+        description="recipe seed: every scene's layout, lights, views and noise derive from it and the scene's id")
     splits: dict[str, SplitConfig] = Field(description="e.g. {test: {scenes: 2, images_per_scene: 4}}")
-    objects: list[ObjectEntry] = Field(min_length=1)
-    distractors: list[DistractorEntry] = Field(default_factory=list)
-    scene: SceneConfig = Field(default_factory=SceneConfig)
-    camera: CameraConfig = Field(default_factory=CameraConfig)
-    lighting: LightingConfig
-    render: RenderConfig = Field(default_factory=RenderConfig)
-    probe: ProbeConfig = Field(default_factory=ProbeConfig)
-    output: OutputConfig = Field(default_factory=OutputConfig)
+    objects: list[ObjectEntry] = Field(min_length=1,
+        description="annotated objects (builtin names or mesh files) placed in every scene")
+    distractors: list[DistractorEntry] = Field(default_factory=list,
+        description="unannotated clutter objects (not in scene_gt)")
+    scene: SceneConfig = Field(default_factory=SceneConfig,
+        description="the support table and the placement area of the objects")
+    camera: CameraConfig = Field(default_factory=CameraConfig,
+        description="image size, intrinsics, view sampling, exposure, sensor and camera conditions")
+    lighting: LightingConfig = Field(
+        description="light groups, the levels in lux at the objects, and the key-to-ambient ratio in stops")
+    render: RenderConfig = Field(default_factory=RenderConfig,
+        description="Mitsuba variant, samples per pixel, path depth, pixel filter")
+    probe: ProbeConfig = Field(default_factory=ProbeConfig,
+        description="the calibration probe that measures each group's illuminance at the objects")
+    output: OutputConfig = Field(default_factory=OutputConfig,
+        description="BOP output options: visibility tolerance, depth scale, extras")
 
     @field_validator("name")
     @classmethod
