@@ -67,3 +67,26 @@ def test_default_split_is_the_reference_level(ds, tmp_path):
     shutil.copytree(ds, root)
     atomic_write_json(root / "lightlab_info.json", {"reference_level": "L2"}, pretty=True)
     assert _pick_split(BopDataset(root), None) == "test_L2"
+
+
+def test_one_image_sheet_shows_panels_and_every_level(ds, tmp_path):
+    from lightlab.viz.show import LEVEL_TILE_W_PX, PANEL_W_PX, image_sheet
+
+    parser = argparse.ArgumentParser(prog="lightlab")
+    viz_cli.register(parser.add_subparsers(dest="cmd", required=True))
+    args = parser.parse_args(["show", str(ds), "--scene", "0", "--image", "1", "--out", str(tmp_path / "one.png")])
+    assert args.func(args) == 0
+    sheet = np.asarray(Image.open(tmp_path / "one.png").convert("RGB"))
+    splits = [s for s in BopDataset(ds).splits() if s.startswith("test")]
+    panel_h = 48 * PANEL_W_PX // 64 + TITLE_H_PX
+    tile_h = 48 * LEVEL_TILE_W_PX // 64 + TITLE_H_PX
+    cols = min(len(splits), 4 * PANEL_W_PX // LEVEL_TILE_W_PX)
+    assert sheet.shape[0] == panel_h + -(-len(splits) // cols) * tile_h
+    # the visible-mask panel (4th) shows each instance in its palette colour
+    mask_panel = sheet[TITLE_H_PX:panel_h, 3 * PANEL_W_PX:4 * PANEL_W_PX]
+    assert np.all(mask_panel == np.array(PALETTE[0]), axis=-1).any()
+    with pytest.raises(DatasetError, match="image not found"):
+        image_sheet(ds, tmp_path / "x.png", 0, 999)
+    args = parser.parse_args(["show", str(ds), "--scene", "0"])
+    with pytest.raises(Exception, match="go together"):
+        args.func(args)

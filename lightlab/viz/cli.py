@@ -5,10 +5,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lightlab.errors import LightlabError
+
 
 def _run(args: argparse.Namespace) -> int:
-    from lightlab.viz.show import contact_sheet
+    from lightlab.viz.show import contact_sheet, image_sheet
 
+    if (args.scene is None) != (args.image is None):
+        raise LightlabError("--scene and --image go together", expected="--scene S --image I", found="only one")
+    if args.scene is not None:
+        out = Path(args.out) if args.out else Path(args.dir) / f"show_{args.scene:06d}_{args.image:06d}.png"
+        path = image_sheet(args.dir, out, args.scene, args.image, base_split=args.base_split)
+        print(f"wrote {path}")
+        return 0
     out = Path(args.out) if args.out else Path(args.dir) / "contact_sheet.png"
     path = contact_sheet(args.dir, out, split=args.split, max_images=args.max_images, cols=args.cols)
     print(f"wrote {path}")
@@ -25,5 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="PNG", help="output PNG (default DIR/contact_sheet.png)")
     p.add_argument("--max-images", type=int, default=12, metavar="N", help="images on the sheet (default 12)")
     p.add_argument("--cols", type=int, default=4, help="tiles per row (default 4)")
+    p.add_argument("--scene", type=int, default=None, metavar="S",
+                   help="with --image: one image with RGB/depth/mask panels and every level and condition side by side")
+    p.add_argument("--image", type=int, default=None, metavar="I", help="image id (im_id) for --scene")
+    p.add_argument("--base-split", default="test", help="with --scene: the split family, e.g. test or train (default test)")
     p.set_defaults(func=_run)
     return p

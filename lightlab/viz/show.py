@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from PIL import Image, ImageDraw, ImageFont
 from scipy.ndimage import binary_dilation, binary_erosion
 
@@ -180,4 +181,161 @@ def contact_sheet(dataset_root: str | Path, out_png: str | Path, split: str | No
                 tdraw.text((lx, ly), str(gt["obj_id"]), fill=color, font=font)
         sheet.paste(timg, (x0, y0 + TITLE_H_PX))
 
+    return atomic_write_png(out_png, np.asarray(sheet))
+
+
+# ---------------------------------------------------------------------------- one image, every level
+PANEL_W_PX = 320
+LEVEL_TILE_W_PX = 200
+
+
+def object_names(ds) -> dict[int, str]:
+    """obj_id -> name for a lightlab dataset (from the recipe in ``lightlab_info.json``: objects
+    get ids 1.. in recipe order); empty for other datasets."""
+    try:
+        info = ds.lightlab_info() or {}
+    except DatasetError:
+        return {}
+    entries = (info.get("recipe_resolved") or {}).get("objects") or []
+    names = {}
+    for i, e in enumerate(entries, start=1):
+        if isinstance(e, dict):
+            names[i] = e.get("name") or e.get("builtin") or Path(str(e.get("mesh") or f"obj{i}")).stem
+    return names
+
+
+def _image_splits(ds, base: str) -> list[str]:
+    """The splits of ``base`` that hold the same images (one per level and condition), in
+    ladder order when ``lightlab_info.json`` gives the levels."""
+    splits = [s for s in ds.splits() if s == base or s.startswith(base + "_")]
+    try:
+        order = list(layout.info_level_lux(ds.lightlab_info() or {}))
+    except DatasetError:
+        order = []
+
+    def key(s):
+        t = layout.split_type(s) or ""
+        lv = next((i for i, name in enumerate(order) if t.startswith(name)), len(order))
+        return (lv, t)
+    return sorted(splits, key=key)
+
+
+def _label_bar(img: Image.Image, text: str) -> Image.Image:
+    out = Image.new("RGB", (img.width, img.height + TITLE_H_PX), (32, 32, 32))
+    ImageDraw.Draw(out).text((3, 2), text, fill=(255, 255, 255), font=ImageFont.load_default())
+    out.paste(img, (0, TITLE_H_PX))
+    return out
+
+
+def _overlay(ds, split: str, sid: int, im_id: int, rgb: np.ndarray, width: int, names: dict[int, str]) -> Image.Image:
+    """RGB with 1 px visible-mask contours, projected 3D boxes, object axes (x red, y green, z blue,
+    half a diameter long) and "obj_id name" labels."""
+    h, w = rgb.shape[:2]
+    tile_h = max(1, int(round(h * width / w)))
+    tile = np.asarray(Image.fromarray(rgb).resize((width, tile_h), Image.BILINEAR)).copy()
+    sx, sy = width / w, tile_h / h
+    cam = ds.scene_camera(split, sid)[im_id]
+    gts = ds.scene_gt(split, sid).get(im_id, [])
+    for gt_id, _ in enumerate(gts):
+        mp = ds.mask_path(split, sid, im_id, gt_id, visib=True)
+        if mp.is_file():
+            with Image.open(mp) as mim:
+                small = np.asarray(mim.convert("L").resize((width, tile_h), Image.NEAREST)) > 0
+            tile[small & ~binary_erosion(small)] = PALETTE[gt_id % len(PALETTE)]
+    img = Image.fromarray(tile)
+    draw = ImageDraw.Draw(img)
+    font = ImageFont.load_default()
+    try:
+        infos = ds.models_info("eval")
+    except DatasetError:
+        infos = {}
+
+    def to_tile(uv):
+        return [((u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5) for u, v in uv]
+    for gt_id, gt in enumerate(gts):
+        color = PALETTE[gt_id % len(PALETTE)]
+        info = infos.get(gt["obj_id"])
+        if info is None:
+            continue
+        uv = project_points(box_corners_mm(info), cam["cam_K"], gt["cam_R_m2c"], gt["cam_t_m2c"])
+        if uv is not None:
+            pts = to_tile(uv)
+            for a, b in BOX_EDGES:
+                draw.line([pts[a], pts[b]], fill=color, width=1)
+        half_d = 0.5 * float(info.get("diameter", 50.0))
+        axes = project_points(np.array([[0, 0, 0], [half_d, 0, 0], [0, half_d, 0], [0, 0, half_d]], float),
+                              cam["cam_K"], gt["cam_R_m2c"], gt["cam_t_m2c"])
+        if axes is not None:
+            o, *ends = to_tile(axes)
+            for end, axis_color in zip(ends, ((255, 60, 60), (60, 220, 60), (80, 120, 255))):
+                draw.line([o, end], fill=axis_color, width=1)
+            label = f"{gt['obj_id']} {names.get(gt['obj_id'], '')}".strip()
+            draw.text((min(max(o[0] + 3, 0), width - 6 * len(label)), max(o[1] - 12, 0)), label, fill=color, font=font)
+    return img
+
+
+def image_sheet(dataset_root: str | Path, out_png: str | Path, scene_id: int, im_id: int,
+                base_split: str = "test") -> Path:
+    """One image with its ground truth, as bop_toolkit's ``vis_gt_poses`` shows it and more: the
+    RGB with contours, 3D boxes, axes and names; the depth (mm, colour scale); the amodal and the
+    visible masks; then the same image at every level and camera condition side by side.
+    Panels are 320 px wide, level tiles 200 px. Returns the PNG path."""
+    ds = BopDataset(dataset_root)
+    splits = _image_splits(ds, base_split)
+    if not splits:
+        raise DatasetError("no split of this base", file=str(ds.root), expected=f"{base_split} or {base_split}_*",
+                           found=", ".join(ds.splits()) or "none")
+    ref = _pick_split(ds, None)
+    ref = ref if ref in splits else splits[0]
+    if scene_id not in ds.scene_ids(ref):
+        raise DatasetError("scene not found", file=str(ds.root / ref), expected=f"one of {ds.scene_ids(ref)}",
+                           found=str(scene_id))
+    if im_id not in ds.scene_camera(ref, scene_id):
+        raise DatasetError("image not found", file=str(layout.scene_dir(ds.root, ref, scene_id)),
+                           expected=f"one of {sorted(ds.scene_camera(ref, scene_id))}", found=str(im_id))
+    names = object_names(ds)
+    rgb = _base_image(ds, ref, scene_id, im_id)
+    h, w = rgb.shape[:2]
+    panel_h = max(1, int(round(h * PANEL_W_PX / w)))
+    panels = [_label_bar(_overlay(ds, ref, scene_id, im_id, rgb, PANEL_W_PX, names),
+                         f"{ref} | scene {scene_id} | image {im_id}")]
+    dp = ds.image_path(ref, scene_id, im_id, "depth")
+    if dp.is_file():
+        depth = ds.read_depth_mm(ref, scene_id, im_id)
+        valid = depth > 0
+        lo, hi = (np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0))
+        norm = np.clip((depth - lo) / max(hi - lo, 1e-9), 0, 1)
+        colour = (colormaps["viridis"](norm)[..., :3] * 255).astype(np.uint8)
+        colour[~valid] = 0
+        img = Image.fromarray(colour).resize((PANEL_W_PX, panel_h), Image.NEAREST)
+        panels.append(_label_bar(img, f"depth {lo:.0f}-{hi:.0f} mm (black: none)"))
+    gts = ds.scene_gt(ref, scene_id).get(im_id, [])
+    for visib, title in ((False, "mask (amodal)"), (True, "mask_visib")):
+        canvas = np.zeros((h, w, 3), np.uint8)
+        for gt_id, _ in enumerate(gts):
+            mp = ds.mask_path(ref, scene_id, im_id, gt_id, visib)
+            if mp.is_file():
+                canvas[read_png(mp) > 0] = PALETTE[gt_id % len(PALETTE)]
+        panels.append(_label_bar(Image.fromarray(canvas).resize((PANEL_W_PX, panel_h), Image.NEAREST), title))
+    tile_h = max(1, int(round(h * LEVEL_TILE_W_PX / w)))
+    tiles = []
+    for split in splits:
+        img = _base_image(ds, split, scene_id, im_id)
+        if img is None:
+            continue
+        rec = (ds.scene_light(split, scene_id) or {}).get(im_id, {})
+        lux = rec.get("achieved_illuminance_lux")
+        clip = (rec.get("stats") or {}).get("clip_frac")
+        text = f"{layout.split_type(split) or split}" + (f": {lux:.0f} lx" if lux and lux >= 10 else f": {lux:.3g} lx" if lux else "") + \
+            (f", clip {100 * clip:.0f}%" if clip is not None else "")
+        tiles.append(_label_bar(Image.fromarray(img).resize((LEVEL_TILE_W_PX, tile_h), Image.BILINEAR), text))
+    cols = max(1, min(len(tiles), (len(panels) * PANEL_W_PX) // LEVEL_TILE_W_PX))
+    rows = -(-len(tiles) // cols) if tiles else 0
+    width = max(len(panels) * PANEL_W_PX, cols * LEVEL_TILE_W_PX)
+    height = panels[0].height + rows * (tile_h + TITLE_H_PX)
+    sheet = Image.new("RGB", (width, height), (24, 24, 24))
+    for k, p in enumerate(panels):
+        sheet.paste(p, (k * PANEL_W_PX, 0))
+    for k, t in enumerate(tiles):
+        sheet.paste(t, ((k % cols) * LEVEL_TILE_W_PX, panels[0].height + (k // cols) * (tile_h + TITLE_H_PX)))
     return atomic_write_png(out_png, np.asarray(sheet))
