@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from lightlab.bop.reader import BopDataset
-from lightlab.models.data import OBJ_SPAN, apparent_size_px, frame_spec, load_frames, load_objects
+from lightlab.models.data import OBJ_SPAN, apparent_size_px, load_frames, load_objects
 from lightlab.models.geometry import compose_pose, inplane_angle, look_at_rotation
 from lightlab.models.rgb import build_references
 from lightlab.models.rgbd import PVNLite, vote_pose
+from lightlab.models.rgbd_data import InstanceMaps, crop_inputs, mask_anchor
 from lightlab.models.toydata import write_toy_dataset
-from lightlab.models.train import InstanceMaps, rgbd_inputs
 
 
 @pytest.fixture(scope="module")
@@ -22,13 +22,13 @@ def test_rgbd_gt_offsets_vote_back_to_gt_pose(toy):
     ds = BopDataset(toy)
     frames = load_frames(ds, "train_L3")
     obj = load_objects(ds)[1]
-    model = PVNLite(1, "XS", img_px=64, n_points=256)
+    model = PVNLite(1, "XS", img_px=64, n_points=256, crop_px=32)
     maps = InstanceMaps(ds)
     for f in frames[:4]:
         g = f.gts[0]
-        H, W = f.rgb().shape[:2]
-        spec = frame_spec(H, W, 64, np.random.default_rng(0), rot_deg=0.0)
-        d = rgbd_inputs(model, f, spec, f.rgb(), np.random.default_rng(1), 100.0, maps.get(f))
+        anchor_px, anchor_depth_mm = mask_anchor(f, maps.get(f), g["gt_id"])
+        d = crop_inputs(model, f, f.rgb(), anchor_px, anchor_depth_mm, obj.diameter_mm, np.random.default_rng(1),
+                        maps.get(f))
         sel = d["inst"] == 1
         assert sel.sum() >= 16
         xyz = d["xyz"][sel]

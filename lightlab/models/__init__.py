@@ -4,7 +4,9 @@
 - :mod:`.backbone`: ``VGGLite(width, attention, placement)``, VGG11 stages 1-3.
 - :mod:`.geometry`: Kabsch, Gen6D pose composition, detector decoding, FPS, mean-shift (numpy).
 - :mod:`.rgb`: Detector-Lite + Selector-Lite + composition (Gen6D structure, no refiner).
-- :mod:`.rgbd`: PVN-Lite (PVN3D structure: voting + Kabsch).
+- :mod:`.rgbd`: PVN-Lite (PVN3D structure: localiser, per-point RGB + geometry features on an
+  object crop, keypoint/centre offsets, voting + Kabsch); :mod:`.rgbd_data`: its inputs,
+  batches and prediction.
 - :mod:`.train`: ``train``/``predict`` (deterministic), :mod:`.study`: ``run_study``,
   :mod:`.cost`: parameters, MACs, latency; :mod:`.cli`: ``train``, ``predict``, ``study``.
 - :mod:`.toydata`: a tiny ray-cast BOP dataset for tests.

@@ -92,12 +92,14 @@ def rgb_stages(model: RGBPoseModel, frame_hw: tuple[int, int], n_refs: int = 32,
 
 
 def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dict:
-    """Stage callables at batch 1: network (backbone + point MLP + heads) and voting
-    (mean-shift + Kabsch for one object with a quarter of the points on it)."""
+    """Stage callables at batch 1: the localiser on the whole frame (``img_px`` wide), the
+    per-point network on one object crop (``crop_px``, ``n_points``) and voting (robust means
+    + Kabsch for one object with a quarter of the points on it)."""
     model.eval()
     g = torch.Generator().manual_seed(seed)
     h = max(8, int(round(model.img_px * frame_hw[0] / frame_hw[1] / 8)) * 8)
-    rgb = torch.rand(1, 3, h, model.img_px, generator=g)
+    frame = torch.rand(1, 3, h, model.img_px, generator=g)
+    crop = torch.rand(1, 3, model.crop_px, model.crop_px, generator=g)
     N = model.n_points
     uvn = torch.rand(1, N, 2, generator=g) * 2 - 1
     pts = torch.rand(1, N, POINT_FEATURES, generator=g)
@@ -107,7 +109,8 @@ def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dic
     kp_model = rng.normal(0, 30, (model.n_kp, 3))
     kp_off = P[:, None] - kp_model[None] - [0, 0, 400] + rng.normal(0, 2, (n_obj, model.n_kp, 3))
     ct_off = P - [0, 0, 400] + rng.normal(0, 2, (n_obj, 3))
-    return {"network": (lambda: model(rgb, uvn, pts), True),
+    return {"localiser": (lambda: model.localise(frame), True),
+            "network": (lambda: model(crop, uvn, pts), True),
             "voting": (lambda: vote_pose(P, kp_off, ct_off, kp_model, np.zeros(3), 100.0), False)}
 
 
@@ -115,7 +118,7 @@ def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dic
 def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw=(240, 320), runs: int = 50,
                      threads: int = 1, det_px: int = 128, img_px: int = 128, n_points: int = 512,
                      n_objects: int = 1, seed: int = 0, warmup: int = 5, refiner: bool = False,
-                     refiner_refs: int = 4, refine_iters: int = 3) -> dict:
+                     refiner_refs: int = 4, refine_iters: int = 3, crop_px: int = 64) -> dict:
     """Parameters, MACs and per-stage median latency of every (family, attention) variant.
 
     Timing is interleaved (run i of every variant and stage before run i + 1), so that load
@@ -129,7 +132,7 @@ def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw
                              refine_iters=refine_iters)
             st = rgb_stages(m, frame_hw, seed=seed)
         else:
-            m = PVNLite(n_objects, width, att, img_px=img_px, n_points=n_points)
+            m = PVNLite(n_objects, width, att, img_px=img_px, n_points=n_points, crop_px=crop_px)
             st = rgbd_stages(m, frame_hw, seed=seed)
         built[(fam, att)] = (m, st)
     times = {(v, s): [] for v, (_, st) in built.items() for s in st}

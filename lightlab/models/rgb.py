@@ -19,6 +19,14 @@ scratch on 2 CPU cores:
   viewpoint MLP (3 -> 64 -> 64; absolute object-frame view direction, no random azimuth
   origin: the objects are seen in training); one residual 4-head self-attention layer;
   per reference a logit and (cos, sin) of the in-plane angle (full +/-180 deg range).
+  Its view loss is a softmax cross-entropy over the references (the GT-nearest is the class;
+  ``selector_loss(kind="ce")``, default) instead of Gen6D's BCE on min-max normalised cosines,
+  which left it at chance (issue 12: 3.8 % top-1 of 32). The training crops are not rotated
+  in-plane by default (``sel_rot_deg`` 0), and ``selector_pretrain_steps`` train the selector
+  alone before the joint steps. Measured on the study data (tools/check_rotation.py, 600
+  selector-only steps x 8): correlation + CE reached 41 % train / 21 % test top-1 over 32
+  references, the seen-object :class:`ViewClassifierHead` (``selector="classifier"``) 23 % /
+  11 %, so the correlation selector stays the default and the classifier is an option.
 - Training encodes a random subset of the references each step (8 of the 16 detector and 16
   of the 32 selector references by default; the selector's targets are taken inside the
   subset), as Gen6D samples references while training; inference uses all of them.
@@ -101,16 +109,55 @@ class SelectorHead(nn.Module):
         return {"logit": o[..., 0], "cossin": o[..., 1:3]}
 
 
+class ViewClassifierHead(nn.Module):
+    """Seen-object selector (issue 12's alternative to correlation): the query crop's 1/8 map
+    -> conv3x3 stride 2 + BN + ReLU -> FC 256, conditioned on the object (an embedding added
+    before the last ReLU); each reference is a viewpoint embedding of its object-frame view
+    direction (MLP 3 -> 128 -> 256). Logit = <query, view> / sqrt(256): a cross-entropy over
+    the object's reference viewpoints that is smooth over the view sphere, so any reference
+    subset can be scored. The in-plane angle's (cos, sin) per reference comes from an MLP on
+    [query, view]."""
+
+    def __init__(self, channels: int, n_objects: int, map_px: int = 8, dim: int = 256):
+        super().__init__()
+        half = (map_px + 1) // 2
+        self.enc = nn.Sequential(nn.Conv2d(channels, 128, 3, stride=2, padding=1), nn.BatchNorm2d(128), nn.ReLU(),
+                                 nn.Flatten(), nn.Linear(128 * half * half, dim))
+        self.obj_embed = nn.Embedding(max(1, n_objects), dim)
+        self.vp = nn.Sequential(nn.Linear(3, 128), nn.ReLU(), nn.Linear(128, dim))
+        self.ang = nn.Sequential(nn.Linear(2 * dim, 128), nn.ReLU(), nn.Linear(128, 2))
+        self.dim = dim
+
+    def forward(self, q8: torch.Tensor, obj_index: torch.Tensor, ref_dirs: torch.Tensor) -> dict:
+        """q8 (B, C, s, s); obj_index (B,) long; ref_dirs (R, 3). Returns logits (B, R) and
+        cos/sin (B, R, 2) of the in-plane angle."""
+        g = torch.relu(self.enc(q8) + self.obj_embed(obj_index))
+        e = self.vp(ref_dirs)
+        B, R = g.shape[0], e.shape[0]
+        logit = g @ e.T / math.sqrt(self.dim)
+        pair = torch.cat([g[:, None].expand(B, R, self.dim), e[None].expand(B, R, self.dim)], -1)
+        return {"logit": logit, "cossin": self.ang(pair)}
+
+
+SELECTOR_KINDS = ("correlation", "classifier")
+
+
 class RGBPoseModel(nn.Module):
-    """Backbone + detector + selector; references are buffers set by :meth:`set_references`."""
+    """Backbone + detector + selector; references are set as ``model.refs`` (see
+    :func:`build_references`). ``selector`` is ``correlation`` (Gen6D's reference matching)
+    or ``classifier`` (:class:`ViewClassifierHead`, seen objects only)."""
 
     def __init__(self, width: str = "S", attention: str = "none", placement: str = "post",
                  det_px: int = 128, ref_det_px: int = 32, sel_px: int = 64, refiner: bool = False,
-                 refiner_refs: int = 4, refine_iters: int = 3):
+                 refiner_refs: int = 4, refine_iters: int = 3, selector: str = "correlation", n_objects: int = 1):
         super().__init__()
+        if selector not in SELECTOR_KINDS:
+            raise ValueError(f"selector must be one of {SELECTOR_KINDS}, got {selector!r}")
         self.backbone = VGGLite(width, attention, placement)
         self.detector = DetectorHead(len(REF_SCALES_LOG2))
-        self.selector = SelectorHead(self.backbone.channels[2])
+        self.selector_kind = selector
+        self.selector = (SelectorHead(self.backbone.channels[2]) if selector == "correlation" else
+                         ViewClassifierHead(self.backbone.channels[2], n_objects, map_px=sel_px // 8))
         # built last, so the shared layers above start identical with or without it
         self.det_px, self.ref_det_px, self.sel_px = det_px, ref_det_px, sel_px
         self.refiner: RefinerHead | None = None
@@ -140,7 +187,8 @@ class RGBPoseModel(nn.Module):
         for s in self.ref_sizes():
             small = F.interpolate(det_imgs, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
             kernels.append(self.backbone(small)[2])
-        sel = self.backbone(sel_imgs)[2]
+        # the classifier selector never looks at reference images: skip encoding them
+        sel = self.backbone(sel_imgs)[2] if self.selector_kind == "correlation" else sel_imgs[:, :0]
         return kernels, sel
 
     def device(self) -> torch.device:
@@ -150,8 +198,14 @@ class RGBPoseModel(nn.Module):
     def detect(self, q_img: torch.Tensor, kernels: list[torch.Tensor]) -> dict:
         return self.detector(self.backbone(q_img)[2], kernels)
 
-    def select(self, crop: torch.Tensor, sel_maps: torch.Tensor, ref_dirs: torch.Tensor) -> dict:
-        return self.selector(self.backbone(crop)[2], sel_maps, ref_dirs)
+    def select(self, crop: torch.Tensor, sel_maps: torch.Tensor, ref_dirs: torch.Tensor, obj_id: int | None = None) -> dict:
+        """Selector logits over the references and their in-plane (cos, sin); ``obj_id`` is
+        needed by the classifier selector (its object embedding)."""
+        q8 = self.backbone(crop)[2]
+        if self.selector_kind == "correlation":
+            return self.selector(q8, sel_maps, ref_dirs)
+        index = sorted(self.refs).index(obj_id) if obj_id in self.refs else 0
+        return self.selector(q8, torch.full((len(crop),), index, dtype=torch.long, device=q8.device), ref_dirs)
 
 
 def build_references(frames: list[Frame], objects: dict[int, ObjectInfo], n_sel: int = 32,
@@ -215,13 +269,22 @@ def detector_loss(out: dict, tgt: dict) -> torch.Tensor:
     return l_cls + l_s + l_o
 
 
-def selector_loss(out: dict, view_cos: torch.Tensor, nearest: torch.Tensor, angle: torch.Tensor) -> torch.Tensor:
-    """BCE against the per-query min-max normalised view cosine + L2 on (cos, sin) at the
-    GT-nearest reference."""
-    lo = view_cos.min(1, keepdim=True).values
-    hi = view_cos.max(1, keepdim=True).values
-    tgt = (view_cos - lo) / (hi - lo).clamp(min=1e-6)
-    l_view = F.binary_cross_entropy_with_logits(out["logit"], tgt)
+SELECTOR_LOSSES = ("ce", "bce")
+
+
+def selector_loss(out: dict, view_cos: torch.Tensor, nearest: torch.Tensor, angle: torch.Tensor,
+                  kind: str = "ce") -> torch.Tensor:
+    """View term + L2 on (cos, sin) at the GT-nearest reference. View term ``ce``: softmax
+    cross-entropy over the references with the nearest one as the class (issue 12: Gen6D's
+    ``bce`` against the per-query min-max normalised view cosine gave the selector no signal
+    that singles out one reference, and it stayed at chance)."""
+    if kind == "ce":
+        l_view = F.cross_entropy(out["logit"], nearest)
+    else:
+        lo = view_cos.min(1, keepdim=True).values
+        hi = view_cos.max(1, keepdim=True).values
+        tgt = (view_cos - lo) / (hi - lo).clamp(min=1e-6)
+        l_view = F.binary_cross_entropy_with_logits(out["logit"], tgt)
     cs = out["cossin"][torch.arange(len(nearest)), nearest]
     l_ang = ((cs - torch.stack([torch.cos(angle), torch.sin(angle)], 1)) ** 2).sum(1).mean()
     return l_view + l_ang
@@ -251,7 +314,7 @@ def estimate_rgb(model: RGBPoseModel, frame: Frame, obj: ObjectInfo, cache: dict
     size_full = scale_det * OBJ_SPAN * model.ref_det_px / spec.scale()
     cspec = CropSpec((float(p_full[0]), float(p_full[1])), size_full / OBJ_SPAN, (model.sel_px, model.sel_px))
     crop = sample_crop(img, cspec)[None].to(dev)
-    sel = model.select(crop, sel_maps, torch.from_numpy(rec["dirs"]).float().to(dev))
+    sel = model.select(crop, sel_maps, torch.from_numpy(rec["dirs"]).float().to(dev), obj.obj_id)
     r = int(torch.argmax(sel["logit"][0]))
     cs = sel["cossin"][0, r].cpu().numpy()
     angle = math.atan2(float(cs[1]), float(cs[0]))

@@ -86,6 +86,13 @@ class TrainingSpec(_Strict):
     det_refs_per_step: int = Field(8, ge=1, description="RGB: detector references encoded per training step")
     sel_refs_per_step: int = Field(16, ge=2, description="RGB: selector references encoded per training step")
     workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
+    crop_px: int = Field(64, ge=16, description="RGB-D: object crop side (px) of the per-point network")
+    localiser_frames_per_step: int = Field(4, ge=0, description="RGB-D: whole frames per step for the localiser")
+    selector: Literal["correlation", "classifier"] = Field(
+        "correlation", description="RGB: Gen6D's correlation selector or the seen-object viewpoint classifier")
+    selector_loss: Literal["ce", "bce"] = Field("ce", description="RGB: selector view loss (softmax CE or Gen6D's BCE)")
+    sel_rot_deg: float = Field(0.0, ge=0, le=180, description="RGB: in-plane rotation of the selector's training crops")
+    selector_pretrain_steps: int = Field(0, ge=0, description="RGB: steps (within training.steps) training the selector alone")
 
 
 class EvalSpec(_Strict):
@@ -251,7 +258,11 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
                               device="cpu", threads=tr.threads, placement=tr.placement, det_px=tr.det_px,
                               n_sel_refs=tr.n_sel_refs, n_det_refs=tr.n_det_refs,
                               det_refs_per_step=tr.det_refs_per_step, sel_refs_per_step=tr.sel_refs_per_step,
-                              img_px=tr.img_px, n_points=tr.n_points,
+                              img_px=tr.img_px, n_points=tr.n_points, crop_px=tr.crop_px,
+                              localiser_frames_per_step=tr.localiser_frames_per_step, selector=tr.selector,
+                              selector_loss=tr.selector_loss, sel_rot_deg=tr.sel_rot_deg,
+                              selector_pretrain_steps=min(tr.selector_pretrain_steps, family_steps(tr, v.family))
+                              if v.family == "rgb" else 0,
                               refiner_steps=want_refiner,
                               refine_iters=tr.refine_iters)
             todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
@@ -326,7 +337,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
                              threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
                              n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
-                             refine_iters=tr.refine_iters)
+                             refine_iters=tr.refine_iters, crop_px=tr.crop_px)
     for v in spec.variants:
         tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] +
               (units[method_name(v.family, v.attention, s)].get("refiner_train_time_s") or 0.0) for s in spec.seeds]

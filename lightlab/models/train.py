@@ -6,8 +6,8 @@ fixed thread count; the data order and the augmentation stream come from one
 sees the identical batches for a seed (same seed + threads -> identical weights).
 
 Training regime (i): the nominal-light split only (default ``train_L3``). Augmentation:
-scale/shift (and for RGB rotation) jitter of the frame and crops, and colour gains with
-luminance-weighted mean 1 (the light level distribution is unchanged).
+scale/shift (and for the RGB detector rotation) jitter of the frame and crops, and colour
+gains with luminance-weighted mean 1 (the light level distribution is unchanged).
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparen
 from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z, view_direction
 from lightlab.models.rgb import (RGBPoseModel, build_references, detector_loss, detector_targets,
                                  estimate_rgb, selector_loss)
-from lightlab.models.rgbd import PVNLite, backproject, pvn_loss, vote_pose
+from lightlab.models.rgbd import PVNLite, localiser_loss, pvn_loss
+from lightlab.models.rgbd_data import InstanceMaps, crop_batch, estimate_rgbd, localiser_batch, training_items
 
 FAMILIES = ("rgb", "rgbd")
 
@@ -63,10 +64,24 @@ class TrainConfig:
     sel_refs_per_step: int = 16
     img_px: int = 128
     n_points: int = 512
+    # RGB-D: object crop side in px (the per-point network's RGB input) and whole frames per step
+    # for the localiser (a fraction of the batch: a frame costs ~3 crops)
+    crop_px: int = 64
+    localiser_frames_per_step: int = 4
     # RGB Refiner-Lite: trained after the detector/selector for this many steps (0 = no refiner)
     refiner_steps: int = 0
     refiner_refs: int = 4
     refine_iters: int = 3
+    # RGB selector (issue 12): "correlation" (Gen6D's reference matching) or "classifier"
+    # (seen-object viewpoint head); its view loss "ce" (softmax over references) or Gen6D's
+    # "bce"; in-plane rotation of the training crops (+/- deg); steps that train the selector
+    # alone (detector not run) before the joint steps (counted within ``steps``)
+    selector: str = "correlation"
+    selector_loss: str = "ce"
+    sel_rot_deg: float = 0.0
+    selector_pretrain_steps: int = 0
+    # train on the first N images of the split only (0: all); for feasibility checks on a handful
+    train_images: int = 0
 
     def validate(self) -> None:
         if self.family not in FAMILIES:
@@ -80,6 +95,15 @@ class TrainConfig:
             raise LightlabError("refiner settings out of range", where="--refiner-steps/--refine-iters",
                                 expected="refiner steps >= 0, iterations >= 1",
                                 found=f"{self.refiner_steps}/{self.refine_iters}")
+        from lightlab.models.rgb import SELECTOR_KINDS, SELECTOR_LOSSES
+
+        if self.selector not in SELECTOR_KINDS or self.selector_loss not in SELECTOR_LOSSES:
+            raise LightlabError("unknown selector or selector loss", where="selector/selector_loss",
+                                expected=f"{' | '.join(SELECTOR_KINDS)} / {' | '.join(SELECTOR_LOSSES)}",
+                                found=f"{self.selector}/{self.selector_loss}")
+        if not 0 <= self.selector_pretrain_steps <= self.steps:
+            raise LightlabError("selector pre-training steps out of range", where="selector_pretrain_steps",
+                                expected=f"0..steps ({self.steps})", found=str(self.selector_pretrain_steps))
         if self.steps < 1 or self.batch < 1:
             raise LightlabError("steps and batch must be >= 1", where="--steps/--batch", expected=">= 1",
                                 found=f"{self.steps}/{self.batch}")
@@ -136,8 +160,9 @@ def build_model(cfg: TrainConfig, n_objects: int) -> torch.nn.Module:
     if cfg.family == "rgb":
         return RGBPoseModel(cfg.width, cfg.attention, cfg.placement, cfg.det_px, cfg.ref_det_px, cfg.sel_px,
                             refiner=cfg.refiner_steps > 0, refiner_refs=cfg.refiner_refs,
-                            refine_iters=cfg.refine_iters)
-    return PVNLite(n_objects, cfg.width, cfg.attention, cfg.placement, img_px=cfg.img_px, n_points=cfg.n_points)
+                            refine_iters=cfg.refine_iters, selector=cfg.selector, n_objects=n_objects)
+    return PVNLite(n_objects, cfg.width, cfg.attention, cfg.placement, img_px=cfg.img_px, n_points=cfg.n_points,
+                   crop_px=cfg.crop_px)
 
 
 # ---------------------------------------------------------------------------- RGB batches
@@ -148,7 +173,7 @@ def _centre_px(f: Frame, g: dict, obj: ObjectInfo) -> tuple[np.ndarray, np.ndarr
 
 def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, ObjectInfo],
               items_by_obj: dict[int, list], rng: np.random.Generator, batch: int,
-              det_refs: int = 8, sel_refs: int = 16) -> dict:
+              det_refs: int = 8, sel_refs: int = 16, sel_rot_deg: float = 0.0) -> dict:
     """One training batch for a single object (drawn from ``rng``), with the subsets of its
     detector (``det_refs``) and selector (``sel_refs``) references that this step encodes;
     the selector targets (nearest reference, in-plane angle) are taken within the subset."""
@@ -171,7 +196,8 @@ def rgb_batch(model: RGBPoseModel, frames: list[Frame], objects: dict[int, Objec
         q_imgs.append(sample_crop(img, spec))
         centres.append(spec.to_crop(p)[0])
         scales.append(math.log2(size * spec.scale() / (OBJ_SPAN * model.ref_det_px)))
-        a = float(np.deg2rad(rng.uniform(-45, 45)))
+        # always one draw, so the stream does not depend on the setting
+        a = float(np.deg2rad(rng.uniform(-1.0, 1.0) * sel_rot_deg))
         jit = rng.normal(0, 0.05, 2) * size
         cspec = CropSpec((float(p[0] + jit[0]), float(p[1] + jit[1])),
                          size / OBJ_SPAN * 2.0 ** rng.uniform(-0.15, 0.15), (model.sel_px, model.sel_px), a)
@@ -193,107 +219,33 @@ def _to(d: dict, dev) -> dict:
     return {k: (v.to(dev) if torch.is_tensor(v) else v) for k, v in d.items()}
 
 
-def rgb_step_loss(model: RGBPoseModel, b: dict) -> torch.Tensor:
+def rgb_step_loss(model: RGBPoseModel, b: dict, loss_kind: str = "ce", selector_only: bool = False) -> torch.Tensor:
+    """Detector + selector loss of one batch; ``selector_only`` skips the detector (and its
+    reference kernels), for the selector's pre-training steps."""
     rec = model.refs[b["obj_id"]]
     dev = model.device()
+    sel_dirs = torch.from_numpy(rec["dirs"][b["sel_idx"]]).float().to(dev)
+    if selector_only:
+        sel_maps = (model.backbone(rec["images"][torch.as_tensor(b["sel_idx"])].to(dev))[2]
+                    if model.selector_kind == "correlation" else None)
+        sel = model.select(b["crops"], sel_maps, sel_dirs, b["obj_id"])
+        return selector_loss(sel, b["view_cos"], b["nearest"], b["angle"], loss_kind)
     kernels, sel_maps = model.encode_refs(b["obj_id"], b["det_idx"], b["sel_idx"])
     det = model.detect(b["q"], kernels)
     h, w = det["score"].shape[1:]
     l_det = detector_loss(det, _to(detector_targets(b["centres"], b["log2_scales"], h, w), dev))
-    sel = model.select(b["crops"], sel_maps, torch.from_numpy(rec["dirs"][b["sel_idx"]]).float().to(dev))
-    return l_det + selector_loss(sel, b["view_cos"], b["nearest"], b["angle"])
+    sel = model.select(b["crops"], sel_maps, sel_dirs, b["obj_id"])
+    return l_det + selector_loss(sel, b["view_cos"], b["nearest"], b["angle"], loss_kind)
 
 
-# ---------------------------------------------------------------------------- RGB-D batches
-class InstanceMaps:
-    """Per-frame instance map (0 = background, g + 1 = GT index g) from the visible masks."""
-
-    def __init__(self, ds: BopDataset):
-        self.ds, self.cache = ds, {}
-
-    def get(self, f: Frame) -> np.ndarray:
-        key = (f.split, f.scene_id, f.im_id)
-        if key not in self.cache:
-            H, W = f.rgb().shape[:2]
-            m = np.zeros((H, W), np.float32)
-            for g in f.gts:
-                try:
-                    m[visib_mask(self.ds, f, g["gt_id"])] = g["gt_id"] + 1
-                except (OSError, DatasetError):
-                    pass
-            self.cache[key] = m
-        return self.cache[key]
-
-
-def rgbd_inputs(model: PVNLite, f: Frame, spec: CropSpec, img: np.ndarray, rng: np.random.Generator,
-                norm_mm: float, inst: np.ndarray | None = None) -> dict:
-    """Resized RGB, N sampled valid-depth points (normalised xyz, rgb, depth normals: the 9
-    point features of PVN3D) and their pixels."""
-    rgb = sample_crop(img, spec)
-    h, w = spec.out_hw
-    depth_full = f.depth_mm()
-    H, W = depth_full.shape
-    # Each crop pixel takes the depth of its nearest source pixel and is back-projected
-    # through that source pixel with the original K, so the 3D points are exact.
-    vv, uu = np.mgrid[0:h, 0:w]
-    src = np.rint(spec.from_crop(np.stack([uu.ravel(), vv.ravel()], 1))).astype(np.int64)
-    inside = (src[:, 0] >= 0) & (src[:, 0] < W) & (src[:, 1] >= 0) & (src[:, 1] < H)
-    src_c = np.clip(src, 0, [W - 1, H - 1])
-    dep = np.where(inside, depth_full[src_c[:, 1], src_c[:, 0]], 0.0)
-    valid = np.flatnonzero(dep > 0)
-    if len(valid) == 0:
-        raise DatasetError("image has no valid depth", file=f.depth_path, expected="depth > 0", found="all zero")
-    N = model.n_points
-    lab = None
-    if inst is not None:
-        lab_map = np.where(inside, inst[src_c[:, 1], src_c[:, 0]], 0).astype(np.int64)
-        fg, bg = valid[lab_map[valid] > 0], valid[lab_map[valid] == 0]
-        nf = min(N // 2, len(fg)) if len(fg) else 0
-        pick = [rng.choice(fg, nf, replace=len(fg) < nf)] if nf else []
-        rest = bg if len(bg) else valid
-        pick.append(rng.choice(rest, N - nf, replace=len(rest) < N - nf))
-        idx = np.concatenate(pick)
-        lab = lab_map[idx]
-    else:
-        idx = rng.choice(valid, N, replace=len(valid) < N)
-    uv = np.stack([idx % w, idx // w], 1).astype(np.float64)
-    xyz = backproject(f.K, src_c[idx].astype(np.float64), dep[idx])
-    med = np.median(xyz, 0)
-    col = rgb.permute(1, 2, 0).numpy().reshape(-1, 3)[idx]
-    nrm = f.normals()[src_c[idx, 1], src_c[idx, 0]]
-    pts = np.concatenate([(xyz - med) / norm_mm, col, nrm], 1)
-    uvn = (2 * uv + 1) / np.array([w, h]) - 1
-    return {"rgb": rgb, "pts": torch.tensor(pts, dtype=torch.float32), "uvn": torch.tensor(uvn, dtype=torch.float32),
-            "xyz": xyz, "med": med, "inst": lab}
-
-
-def rgbd_batch(model: PVNLite, frames: list[Frame], objects: dict[int, ObjectInfo], cls_of: dict[int, int],
-               maps: InstanceMaps, rng: np.random.Generator, batch: int, norm_mm: float, usable: list[int]) -> dict:
-    rgbs, pts, uvns, labels, kps, ctrs = [], [], [], [], [], []
-    for _ in range(batch):
-        f = frames[usable[int(rng.integers(len(usable)))]]
-        img = f.rgb() * colour_gains(rng)[None, None, :]
-        H, W = img.shape[:2]
-        spec = frame_spec(H, W, model.img_px, rng, scale_log2=0.25, shift_frac=0.1, rot_deg=0.0)
-        d = rgbd_inputs(model, f, spec, img, rng, norm_mm, maps.get(f))
-        inst = d["inst"]
-        lab = np.zeros(len(inst), np.int64)
-        kp_off = np.zeros((len(inst), model.n_kp, 3), np.float32)
-        ct_off = np.zeros((len(inst), 3), np.float32)
-        for g in f.gts:
-            sel = inst == g["gt_id"] + 1
-            if not sel.any() or g["obj_id"] not in cls_of:
-                continue
-            obj = objects[g["obj_id"]]
-            lab[sel] = cls_of[g["obj_id"]]
-            kp_cam = obj.keypoints_mm @ g["R"].T + g["t"]
-            c_cam = g["R"] @ obj.centre_mm + g["t"]
-            kp_off[sel] = (d["xyz"][sel][:, None, :] - kp_cam[None]) / norm_mm
-            ct_off[sel] = (d["xyz"][sel] - c_cam) / norm_mm
-        rgbs.append(d["rgb"]); pts.append(d["pts"]); uvns.append(d["uvn"])
-        labels.append(torch.from_numpy(lab)); kps.append(torch.from_numpy(kp_off)); ctrs.append(torch.from_numpy(ct_off))
-    return {"rgb": torch.stack(rgbs), "pts": torch.stack(pts), "uvn": torch.stack(uvns),
-            "labels": torch.stack(labels), "kp": torch.stack(kps), "ctr": torch.stack(ctrs)}
+# ---------------------------------------------------------------------------- RGB-D step
+def rgbd_step_loss(model: PVNLite, crops: dict, frames: dict) -> torch.Tensor:
+    """PVN-Lite's per-point loss on the object crops plus the localiser's loss on whole frames."""
+    out = model(crops["rgb"], crops["uvn"], crops["pts"])
+    loss = pvn_loss(out, crops["labels"], crops["kp"], crops["ctr"], crops["own"])
+    if frames["frames"].shape[0] > 0:
+        loss = loss + localiser_loss(model.localise(frames["frames"]), frames["fractions"])
+    return loss
 
 
 # ---------------------------------------------------------------------------- training
@@ -329,6 +281,8 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     ds = BopDataset(cfg.dataset)
     split = resolve_train_split(ds, cfg.split)
     frames = load_frames(ds, split)
+    if cfg.train_images > 0:
+        frames = frames[: cfg.train_images]
     objects = load_objects(ds)
     rng = np.random.default_rng(cfg.seed)
     # the refiner is attached after the main phase (refine_model), so the main phase is
@@ -345,7 +299,8 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     else:
         maps = InstanceMaps(ds)
         usable = [i for i, f in enumerate(frames) if f.gts and f.depth_path]
-        if not usable:
+        items = training_items(frames, cls_of)
+        if not usable or not items:
             raise DatasetError("no training frames with depth and GT", file=str(ds.root / split),
                                expected="depth PNGs", found="none")
     model.to(cfg.device)
@@ -357,12 +312,13 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
     for step in range(cfg.steps):
         if cfg.family == "rgb":
             b = _to(rgb_batch(model, frames, objects, items, rng, cfg.batch, cfg.det_refs_per_step,
-                              cfg.sel_refs_per_step), cfg.device)
-            loss = rgb_step_loss(model, b)
+                              cfg.sel_refs_per_step, cfg.sel_rot_deg), cfg.device)
+            loss = rgb_step_loss(model, b, cfg.selector_loss, selector_only=step < cfg.selector_pretrain_steps)
         else:
-            b = _to(rgbd_batch(model, frames, objects, cls_of, maps, rng, cfg.batch, norm_mm, usable), cfg.device)
-            out = model(b["rgb"], b["uvn"], b["pts"])
-            loss = pvn_loss(out, b["labels"], b["kp"], b["ctr"])
+            loss = rgbd_step_loss(model, _to(crop_batch(model, frames, objects, cls_of, maps, items, rng, cfg.batch),
+                                             cfg.device),
+                                  _to(localiser_batch(model, frames, cls_of, maps, usable, rng,
+                                                      cfg.localiser_frames_per_step), cfg.device))
         _optimiser_step(opt, sched, loss, losses, progress, step)
     train_s = time.perf_counter() - t0
     refiner_s = 0.0
@@ -627,7 +583,7 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
                         R, t, s = estimate_rgb(model, f, objects[oid], cache)
                         ests.append((oid, R, t, s))
             else:
-                ests = _estimate_rgbd(model, f, objects, cls_of, per_image[key], ckpt["norm_mm"])
+                ests = estimate_rgbd(model, f, objects, cls_of, per_image[key])
         dt = time.perf_counter() - t0
         gates.append(gate_stats(model))
         for oid, R, t, s in ests:
@@ -650,31 +606,3 @@ def _mean_gates(gates: list[list[dict]]) -> list[dict]:
             acc.setdefault(m["module"], []).append((m["mean"], m["std"], m["kind"]))
     return [{"module": k, "kind": v[0][2], "mean": float(np.mean([x[0] for x in v])),
              "std": float(np.mean([x[1] for x in v]))} for k, v in acc.items()]
-
-
-@torch.no_grad()
-def _estimate_rgbd(model: PVNLite, f: Frame, objects: dict[int, ObjectInfo], cls_of: dict[int, int],
-                   oids: list[int], norm_mm: float) -> list[tuple]:
-    img = f.rgb()
-    H, W = img.shape[:2]
-    spec = frame_spec(H, W, model.img_px)
-    rng = np.random.default_rng(1000003 * f.scene_id + f.im_id)  # fixed per-image point seed
-    d = rgbd_inputs(model, f, spec, img, rng, norm_mm)
-    dev = next(model.parameters()).device
-    out = model(d["rgb"][None].to(dev), d["uvn"][None].to(dev), d["pts"][None].to(dev))
-    prob = torch.softmax(out["seg"][0], 0).cpu().numpy()  # (C, N)
-    seg = prob.argmax(0)
-    kp = out["kp"][0].cpu().numpy() * norm_mm
-    ct = out["ctr"][0].cpu().numpy() * norm_mm
-    res = []
-    for oid in oids:
-        c = cls_of.get(oid)
-        if c is None:
-            continue
-        sel = np.flatnonzero(seg == c)
-        if len(sel) < 8:  # too few points: fall back to the most probable ones
-            sel = np.argsort(-prob[c])[:16]
-        obj = objects[oid]
-        R, t, n_in = vote_pose(d["xyz"][sel], kp[sel], ct[sel], obj.keypoints_mm, obj.centre_mm, obj.diameter_mm)
-        res.append((oid, R, t, float(prob[c, sel].mean())))
-    return res
