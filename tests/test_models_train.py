@@ -111,7 +111,8 @@ def test_predict_writes_bop19_csv(toy, tmp_path, family):
         R = np.array([float(v) for v in R.split()]).reshape(3, 3)
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) == pytest.approx(1, abs=1e-6)
         assert len(t.split()) == 3 and float(tm) > 0 and int(oid) == 1
-    assert len(s["gates"]) == 4 and all(0.62 <= g["mean"] < 1 for g in s["gates"])
+    # rgb: SimAM after each of the 4 backbone convs; rgbd: the 5 point-branch and fused slots
+    assert len(s["gates"]) == (4 if family == "rgb" else 5) and all(0.62 <= g["mean"] < 1 for g in s["gates"])
 
 
 def test_study_schema_errors(tmp_path):
@@ -158,20 +159,20 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
 
     from lightlab.models.study import run_study
 
-    study = tmp_path / "study.yaml"
+    study = tmp_path / "study.yaml"  # the toy dataset lives outside the study's folder: allowed explicitly
     study.write_text(f"name: t\ndataset: {{dir: {toy}}}\nvariants:\n  - {{family: rgbd, attention: none}}\n"
                      "  - {family: rgbd, attention: simam}\nseeds: [0, 1]\n"
                      "training: {width: XS, steps: 2, batch: 2, img_px: 64, n_points: 64}\n"
                      "eval: {n_boot: 100}\ncost: {runs: 50}\n")
     out = tmp_path / "out"
-    res = run_study(study, out, log=lambda m: None)
+    res = run_study(study, out, log=lambda m: None, allow_external_paths=True)
     assert (out / "study_report.md").is_file() and (out / "study_curves.png").is_file()
     agg = res["aggregate"]["rgbd-simam"]["levels"]["L1"]
     assert "diff_vs_baseline" in agg and len(agg["per_seed"]) == 2
     assert res["costs"]["rgbd-none"]["params"] == res["costs"]["rgbd-simam"]["params"]
     mtime = (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns
     logs = []
-    run_study(study, out, log=logs.append)  # resumes: nothing is retrained
+    run_study(study, out, log=logs.append, allow_external_paths=True)  # resumes: nothing is retrained
     assert (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns == mtime
     assert any("resumed" in m for m in logs)
     assert json.loads((out / "study.json").read_text())["primary_metric"] == "add_0.1d"
@@ -196,13 +197,13 @@ def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
         return p
 
     out = tmp_path / "out"
-    run_study(recipe(""), out, log=lambda m: None)
+    run_study(recipe(""), out, log=lambda m: None, allow_external_paths=True)
     rgb = out / "units" / "rgbnones0"
     before = file_sha256(rgb / "model.pt")
     rgbd_csv = next((out / "results").glob("rgbdnones0_*L1.csv"))
     rgbd_mtime = rgbd_csv.stat().st_mtime_ns
     logs = []
-    res = run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append)
+    res = run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append, allow_external_paths=True)
     assert any("refiner" in m and "rgbnones0" in m for m in logs)
     assert file_sha256(rgb / "base.pt") == before != file_sha256(rgb / "model.pt")
     done = json.loads((rgb / "done.json").read_text())
@@ -212,14 +213,14 @@ def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
     assert rgbd_csv.stat().st_mtime_ns == rgbd_mtime  # the RGB-D unit was not touched
     assert "refiner" in res["costs"]["rgb-none"]["stages"]
     logs = []
-    run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append)
+    run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append, allow_external_paths=True)
     assert sum("resumed" in m for m in logs) == 2
-    run_study(recipe(""), out, log=lambda m: None)  # and back: the unrefined checkpoint returns
+    run_study(recipe(""), out, log=lambda m: None, allow_external_paths=True)  # and back: the unrefined checkpoint returns
     assert file_sha256(rgb / "model.pt") == before
     bad = recipe("")
     bad.write_text(bad.read_text().replace("steps: 2,", "steps: 3,"))
     with pytest.raises(LightlabError, match="other settings"):
-        run_study(bad, out, log=lambda m: None)
+        run_study(bad, out, log=lambda m: None, allow_external_paths=True)
 
 
 def test_cli_train_and_predict(toy, tmp_path, capsys):
