@@ -24,6 +24,7 @@ def main(argv=None) -> int:
     ap.add_argument("--det-px", type=int, default=128)
     ap.add_argument("--img-px", type=int, default=128)
     ap.add_argument("--n-points", type=int, default=512)
+    ap.add_argument("--crop-px", type=int, default=64, help="RGB-D object crop side, px")
     ap.add_argument("--refiner", action="store_true", help="include Refiner-Lite (3 iterations) in the RGB model")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
@@ -33,7 +34,7 @@ def main(argv=None) -> int:
 
     variants = [(f, m) for f in ("rgb", "rgbd") for m in ("none", "eca", "simam")]
     res = measure_variants(variants, a.width, tuple(a.hw), runs=a.runs, threads=a.threads, det_px=a.det_px,
-                           img_px=a.img_px, n_points=a.n_points, refiner=a.refiner)
+                           img_px=a.img_px, n_points=a.n_points, refiner=a.refiner, crop_px=a.crop_px)
     from lightlab.models.kernels import kernel_status
 
     print(f"width {a.width}, frame {a.hw[1]}x{a.hw[0]}, batch 1, {a.threads} thread(s), median of {a.runs} warm runs")

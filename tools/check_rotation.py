@@ -48,6 +48,7 @@ def main(argv=None) -> int:
     ap.add_argument("--max-targets", type=int, default=200)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="any other TrainConfig field (int/float/str), e.g. crop_px=80")
+    ap.add_argument("--rgbd-passes", type=int, default=2, help="RGB-D: crops per estimate (1: localiser anchor only)")
     ap.add_argument("--json", help="write the measurements here")
     ap.add_argument("--save", help="also save the checkpoint here")
     ap.add_argument("--load", help="evaluate this checkpoint instead of training")
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
                 frames = frames[: cfg["train_images"]]
         else:
             frames = load_frames(ds, name)
-        r = evaluate_frames(model, ckpt, ds, frames, args.max_targets)
+        r = evaluate_frames(model, ckpt, ds, frames, args.max_targets, rgbd_passes=args.rgbd_passes)
         if cfg["family"] == "rgb":
             r["selector"] = selector_top1(model, ckpt, frames, args.max_targets)
         res["eval"][name] = r

@@ -18,9 +18,11 @@ from lightlab.eval.metrics import ad_mm, is_symmetric, re_deg
 from lightlab.models.train import objects_from_meta
 
 
-def evaluate_frames(model, ckpt: dict, ds: BopDataset, frames, max_targets: int, min_visib: float = 0.1) -> dict:
+def evaluate_frames(model, ckpt: dict, ds: BopDataset, frames, max_targets: int, min_visib: float = 0.1,
+                    rgbd_passes: int = 2) -> dict:
     """Per-target errors of the unit on ``frames`` (targets with visib_fract >= ``min_visib``,
-    at most ``max_targets``, in frame order) and their summary."""
+    at most ``max_targets``, in frame order) and their summary. ``rgbd_passes``: crops per
+    RGB-D estimate (see :func:`lightlab.models.rgbd_data.estimate_rgbd`)."""
     from lightlab.models.rgb import estimate_rgb
     from lightlab.models.rgbd_data import estimate_rgbd
 
@@ -38,7 +40,8 @@ def evaluate_frames(model, ckpt: dict, ds: BopDataset, frames, max_targets: int,
             ests = {oid: (R, t) for oid in {g["obj_id"] for g in gts} if oid in model.refs
                     for R, t, _ in [estimate_rgb(model, f, objects[oid], cache)]}
         else:
-            ests = {oid: (R, t) for oid, R, t, _ in estimate_rgbd(model, f, objects, cls_of, [g["obj_id"] for g in gts])}
+            ests = {oid: (R, t) for oid, R, t, _ in estimate_rgbd(model, f, objects, cls_of, [g["obj_id"] for g in gts],
+                                                                     rgbd_passes)}
         for g in gts:
             oid = g["obj_id"]
             if oid not in ests:

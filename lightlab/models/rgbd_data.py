@@ -95,7 +95,7 @@ def crop_inputs(model: PVNLite, f: Frame, img: np.ndarray, anchor_px: np.ndarray
     uvn = (2 * uv + 1) / n - 1
     lab = inst[src_c[idx, 1], src_c[idx, 0]].astype(np.int64) if inst is not None else None
     return {"rgb": rgb, "pts": torch.tensor(pts, dtype=torch.float32), "uvn": torch.tensor(uvn, dtype=torch.float32),
-            "xyz": xyz, "anchor_mm": anchor_mm, "inst": lab, "spec": spec}
+            "xyz": xyz, "px": src_c[idx].astype(np.float64), "anchor_mm": anchor_mm, "inst": lab, "spec": spec}
 
 
 def training_items(frames: list[Frame], cls_of: dict[int, int], min_visib: float = 0.2) -> list[tuple[int, dict]]:
@@ -210,9 +210,11 @@ def localise_anchor(model: PVNLite, f: Frame, img: np.ndarray, classes: list[int
 
 @torch.no_grad()
 def estimate_rgbd(model: PVNLite, f: Frame, objects: dict[int, ObjectInfo], cls_of: dict[int, int],
-                  oids: list[int]) -> list[tuple]:
+                  oids: list[int], passes: int = 2) -> list[tuple]:
     """Localise, crop, run the per-point network and vote, for each object id of ``oids`` in one
-    frame. Returns [(obj_id, R, t mm, score)]; the score is the localiser's mean cell
+    frame. With ``passes`` 2 the crop is redone once around the object's segmented points
+    (their mean pixel and median depth: the anchor training uses, from the visible mask) before
+    voting. Returns [(obj_id, R, t mm, score)]; the score is the localiser's mean cell
     probability times the mean point probability of the object's points."""
     img = f.rgb()
     wanted = {oid: cls_of[oid] for oid in oids if oid in cls_of}
@@ -224,16 +226,21 @@ def estimate_rgbd(model: PVNLite, f: Frame, objects: dict[int, ObjectInfo], cls_
             continue
         anchor_px, anchor_z, loc_p = anchors[c]
         obj = objects[oid]
-        rng = np.random.default_rng(1000003 * f.scene_id + 1009 * f.im_id + oid)  # fixed per-target points
-        try:
-            d = crop_inputs(model, f, img, anchor_px, anchor_z, obj.diameter_mm, rng)
-        except DatasetError:  # the anchor's crop has no valid depth: no estimate for this object
+        for _ in range(max(1, passes)):
+            rng = np.random.default_rng(1000003 * f.scene_id + 1009 * f.im_id + oid)  # fixed per-target points
+            try:
+                d = crop_inputs(model, f, img, anchor_px, anchor_z, obj.diameter_mm, rng)
+            except DatasetError:  # the anchor's crop has no valid depth: no estimate for this object
+                d = None
+                break
+            out = model(d["rgb"][None].to(dev), d["uvn"][None].to(dev), d["pts"][None].to(dev))
+            prob = torch.softmax(out["seg"][0], 0).cpu().numpy()  # (C, N)
+            sel = np.flatnonzero(prob.argmax(0) == c)
+            if len(sel) < 8:  # too few points: fall back to the most probable ones
+                sel = np.argsort(-prob[c])[:16]
+            anchor_px, anchor_z = d["px"][sel].mean(0), float(np.median(d["xyz"][sel, 2]))
+        if d is None:
             continue
-        out = model(d["rgb"][None].to(dev), d["uvn"][None].to(dev), d["pts"][None].to(dev))
-        prob = torch.softmax(out["seg"][0], 0).cpu().numpy()  # (C, N)
-        sel = np.flatnonzero(prob.argmax(0) == c)
-        if len(sel) < 8:  # too few points: fall back to the most probable ones
-            sel = np.argsort(-prob[c])[:16]
         kp = out["kp"][0].cpu().numpy()[sel] * obj.diameter_mm
         ct = out["ctr"][0].cpu().numpy()[sel] * obj.diameter_mm
         R, t, _ = vote_pose(d["xyz"][sel], kp, ct, obj.keypoints_mm, obj.centre_mm, obj.diameter_mm)
