@@ -1,21 +1,24 @@
 # The attention study: baseline vs ECA vs SimAM, RGB (Gen6D-shaped) and RGB-D (PVN-Lite),
 # 3 seeds per variant, width S, training regime (i) (nominal light L3 only), paired test sweep
-# L1..L5 of recipes/study_dataset.yaml (12 scenes x 10 images x 2 objects = 240 targets/level).
+# L1..L5 of recipes/study_dataset.yaml (48 scenes x 4 images x 2 objects = 384 targets/level,
+# 256x192, auto exposure).
 #   lightlab study recipes/study.yaml --out out/study          (resumable: rerun to continue)
 #
-# Budget (measured 2026-12-13 on the 2-core dev machine, two units training side by side,
-# 1 torch thread each, batch 8, 128x96 frames; step = fwd + bwd + Adam incl. data loading):
-#   rgb  S none: 0.99 s per step (8 of 16 detector and 16 of 32 selector references per step)
-#   rgbd S none: 0.63 s per step;  Refiner-Lite: 0.35 s per step on the frozen backbone
-#   prediction per unit (5 levels x 232 targets): rgbd ~35 s, rgb with 3 refiner iterations 170-215 s
-#   (ECA/SimAM units train 6 %/22 % slower: means over variants 1.08 and 0.67 s per step)
-#   work: 9 x (300 x 1.08 + 200 x 0.35 + 190) + 9 x (600 x 0.67 + 35) s ~ 9 200 s of one core
-#   -> ~75 min on 2 workers, + render ~2.5 min, evaluation + cost table ~2 min: ~80 min.
-#   History: the first run (commit 4f576d1, rgb 400 steps, no refiner) took 4 367 s = 73 min; turning
-#   the refiner on over those units (200 steps, 2 iterations) took 1 148 s more, so rgb steps went
-#   400 -> 300 to keep a from-scratch run with the refiner (3 iterations) under 90 min.
-#   Measured from scratch (commit 700be59, render included): 4 837 s = 81 min. Result: README and
-#   results/study_2026-12-13_refiner/.
+# Budget from step times measured 2026-12-16 on the shared 2-core dev machine (1 torch thread
+# per unit, two units side by side, other users' jobs running; batch 8; tools/check_rotation.py):
+#   rgbd S none: 0.68 s per step (800-step run; localiser frames 4 + 8 object crops of 64 px)
+#   rgb  S none: 0.40 s per selector-only step, ~0.72 s per joint step; Refiner-Lite ~0.35 s
+#   (the refiner figure is the 2026-12-13 one at 128x96, not re-measured)
+#   prediction per unit (5 levels x 384 targets): rgbd ~0.05 s per target (2 crops) -> ~100 s;
+#   rgb with the refiner ~300 s (scaled from 170-215 s for 5 x 232 targets)
+#   work: 9 x (600 x 0.68 + 100) + 9 x (200 x 0.40 + 100 x 0.72 + 100 x 0.35 + 300) s ~ 8 960 s
+#   of one core -> ~75 min on 2 workers, + render ~7-12 min (0.64 s per view measured on a quiet
+#   machine, ~1.1 s contended; 672 views), evaluation + cost table ~2 min: ~85-90 min.
+# What these budgets reach (measured on 140 of the dataset's scenes, tools/check_rotation.py):
+#   RGB-D 800 steps: test L3 median re 55 deg, ADD(-S)-0.1d 12 % (mug 26 deg / 20 %; the plug
+#   fails, 135 deg); RGB 300 selector + 300 joint steps: selector top-1 21 % on test (chance
+#   3 %), but the detector is not trained yet (median te 103 mm), ADD(-S)-0.1d 0 %. Neither
+#   reaches issue 12's targets within 90 CPU minutes; see the report of the models session.
 # Metric choice (fixed before any attention variant was run): a baseline-only pilot at these
 # settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d <= 0.4 % at every level for both
 # families (rotation is not learned at ~1 % of the papers' training), so a comparison on
@@ -33,7 +36,9 @@ variants:
   - {family: rgbd, attention: simam}
 seeds: [0, 1, 2]
 training: {width: S, steps: {rgb: 300, rgbd: 600}, batch: 8, lr: 0.001, threads: 1, workers: 2,
-           placement: post, det_px: 128, img_px: 128, n_points: 512, refiner_steps: 200, refine_iters: 3}
+           placement: post, det_px: 128, img_px: 128, n_points: 512, crop_px: 64, localiser_frames_per_step: 4,
+           selector: correlation, selector_loss: ce, sel_rot_deg: 0, selector_pretrain_steps: 200,
+           refiner_steps: 100, refine_iters: 3}
 eval:
   n_boot: 2000
   boot_seed: 0
