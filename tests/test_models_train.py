@@ -111,7 +111,8 @@ def test_predict_writes_bop19_csv(toy, tmp_path, family):
         R = np.array([float(v) for v in R.split()]).reshape(3, 3)
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-6) and np.linalg.det(R) == pytest.approx(1, abs=1e-6)
         assert len(t.split()) == 3 and float(tm) > 0 and int(oid) == 1
-    assert len(s["gates"]) == 4 and all(0.62 <= g["mean"] < 1 for g in s["gates"])
+    # rgb: SimAM after each of the 4 backbone convs; rgbd: the 5 point-branch and fused slots
+    assert len(s["gates"]) == (4 if family == "rgb" else 5) and all(0.62 <= g["mean"] < 1 for g in s["gates"])
 
 
 def test_study_schema_errors(tmp_path):
@@ -158,7 +159,7 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
 
     from lightlab.models.study import run_study
 
-    study = tmp_path / "study.yaml"
+    study = tmp_path / "study.yaml"  # the toy dataset lives outside the study's folder: allowed explicitly
     study.write_text(f"name: t\ndataset: {{dir: {toy}}}\nvariants:\n  - {{family: rgbd, attention: none}}\n"
                      "  - {family: rgbd, attention: simam}\nseeds: [0, 1]\n"
                      "training: {width: XS, steps: 2, batch: 2, img_px: 64, n_points: 64}\n"

@@ -181,7 +181,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
                              threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
                              n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
-                             refine_iters=tr.refine_iters)
+                             refine_iters=tr.refine_iters, crop_px=tr.crop_px)
     for v in spec.variants:
         tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] +
               (units[method_name(v.family, v.attention, s)].get("refiner_train_time_s") or 0.0) for s in spec.seeds]

@@ -87,14 +87,30 @@ class TrainingSpec(_Strict):
     sel_refs_per_step: int = Field(_TRAIN_DEFAULTS["sel_refs_per_step"], ge=2,
                                    description="RGB: selector references encoded per training step")
     workers: int = Field(1, ge=1, le=16, description="units trained in parallel processes (1 thread each)")
+    crop_px: int = Field(_TRAIN_DEFAULTS["crop_px"], ge=16,
+                         description="RGB-D: object crop side (px) of the per-point network")
+    localiser_frames_per_step: int = Field(_TRAIN_DEFAULTS["localiser_frames_per_step"], ge=0,
+                                           description="RGB-D: whole frames per step for the localiser")
+    selector: Literal["correlation", "classifier"] = Field(
+        _TRAIN_DEFAULTS["selector"], description="RGB: Gen6D's correlation selector or the seen-object viewpoint "
+        "classifier")
+    selector_loss: Literal["ce", "bce"] = Field(_TRAIN_DEFAULTS["selector_loss"],
+                                                description="RGB: selector view loss (softmax CE or Gen6D's BCE)")
+    sel_rot_deg: float = Field(_TRAIN_DEFAULTS["sel_rot_deg"], ge=0, le=180,
+                               description="RGB: in-plane rotation of the selector's training crops, deg")
+    selector_pretrain_steps: int = Field(_TRAIN_DEFAULTS["selector_pretrain_steps"], ge=0,
+                                         description="RGB: steps (within training.steps) training the selector alone")
 
     def train_config(self, dataset: str, variant: "VariantSpec", seed: int, refiner_steps: int) -> TrainConfig:
         """The TrainConfig of one unit: every shared field from this spec, the family's steps,
-        and ``refiner_steps`` (the study decides when the refiner is trained)."""
+        and ``refiner_steps`` (the study decides when the refiner is trained). Selector
+        pre-training applies to RGB units only, within their steps."""
         shared = {name: getattr(self, name) for name in _TRAIN_DEFAULTS if name in type(self).model_fields
-                  and name not in ("steps", "refiner_steps")}
+                  and name not in ("steps", "refiner_steps", "selector_pretrain_steps")}
+        steps = family_steps(self, variant.family)
+        pretrain = min(self.selector_pretrain_steps, steps) if variant.family == "rgb" else 0
         return TrainConfig(dataset=dataset, family=variant.family, attention=variant.attention, seed=seed,
-                           steps=family_steps(self, variant.family), refiner_steps=refiner_steps, device="cpu",
+                           steps=steps, refiner_steps=refiner_steps, device="cpu", selector_pretrain_steps=pretrain,
                            **shared)
 
 

@@ -69,3 +69,12 @@ def refiner_seed_sequence(train_seed: int) -> np.random.SeedSequence:
 def image_rng(scene_id: int, im_id: int) -> np.random.Generator:
     """A generator fixed per image (e.g. the RGB-D model's point sample at prediction)."""
     return np.random.default_rng(_IMAGE_STRIDE * scene_id + im_id)
+
+
+_TARGET_IMAGE_STRIDE = 1009
+
+
+def target_rng(scene_id: int, im_id: int, obj_id: int) -> np.random.Generator:
+    """A generator fixed per (image, object) target (the RGB-D model's point sample of one
+    object crop at prediction), whatever else is predicted."""
+    return np.random.default_rng(_IMAGE_STRIDE * scene_id + _TARGET_IMAGE_STRIDE * im_id + obj_id)
