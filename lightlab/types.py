@@ -291,9 +291,14 @@ class ProbeSpec:
     camera; E = pi * Y. ``hide_objects`` removes the objects while probing."""
 
     radius_m: float = 0.01
-    spp: int = 8192  # 1 probe render per group and view; cheap at any spp
+    spp: int = 8192  # samples per reading and probe render (one render per group and view at least)
     tolerance_ev: float = 0.05
     hide_objects: bool = True
+    # The probe keeps sampling until the estimated 1-sigma error of the achieved level is
+    # tolerance_ev / margin_sigma (5 sigma: a within-tolerance level fails its check by
+    # chance with p < 1e-6), doubling up to spp_max samples per reading.
+    margin_sigma: float = 5.0
+    spp_max: int = 1 << 19
 
 
 @dataclass(frozen=True)

@@ -72,22 +72,24 @@ def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, leve
         first = exc.problems[0]
         raise CalibrationError(Problem(
             f"{scene.unit_id} image {view.im_id}: {first.message}", where=first.where,
-            expected=f"|error| <= {lighting.tolerance_ev} EV (raise probe.spp for a less noisy probe, "
-                     f"or probe.tolerance_ev)", found=first.found)) from None
+            expected=f"|error| <= {lighting.tolerance_ev} EV (the probe's estimated error is far smaller, so "
+                     f"this is not its noise alone: raise probe.margin_sigma, or probe.tolerance_ev)",
+            found=first.found)) from None
     return scales, achieved, err_ev
 
 
 def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: Mapping[str, np.ndarray],
                    unit_lux: Mapping[str, float], check_lux: Mapping[str, float],
                    masks_visib: Sequence[np.ndarray], fixed_exposure_value: Exposure | None,
-                   render_record: dict) -> Iterator[DevelopedImage]:
+                   render_record: dict, probe_record: dict | None = None) -> Iterator[DevelopedImage]:
     """Develop one view at every level of the plan (in ladder order).
 
     ``images``: group -> (H, W, 3) float32 unit-scale radiance (cd/m^2); ``unit_lux`` and
     ``check_lux``: group -> calibration and independent verification probe readings (lux);
     ``masks_visib``: bool (H, W) per annotated instance (for object metering and stats);
     ``fixed_exposure_value``: the fixed exposure, or None for auto exposure per image;
-    ``render_record``: the renderer's settings for the record (the view's seed is added)."""
+    ``render_record``: the renderer's settings for the record (the view's seed is added);
+    ``probe_record``: the probe's samples and estimated error (the record's ``probe`` block)."""
     lighting = plan.lighting
     roles = dict(lighting.group_roles) if lighting else {}
     vis_masks = {gt_id: m for gt_id, m in enumerate(masks_visib)}
@@ -116,5 +118,5 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
                     "vignetting": plan.sensor.vignetting},
             tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
             key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
-            projector_fraction=lighting.projector_fraction if lighting else None)
+            projector_fraction=lighting.projector_fraction if lighting else None, probe=probe_record)
         yield DevelopedImage(level, radiance, cap, stats, record, err_ev)

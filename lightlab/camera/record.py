@@ -62,10 +62,11 @@ def group_record(lights: Sequence[LightSpec], role: str | None, probe_unit_lux: 
 def light_record(level: LightLevel | None, target_lux: float | None, achieved_lux: float | None,
                  groups: Mapping[str, dict], exposure: Exposure, capture_record: dict, optics: dict,
                  tone: str, stats: dict, render: dict, key_to_ambient_stops: float | None,
-                 projector_fraction: float | None) -> dict:
+                 projector_fraction: float | None, probe: dict | None = None) -> dict:
     """The ``scene_light.json`` entry of one image. ``achieved_error_ev`` =
     log2(achieved / target) (None when either is missing or not positive). ``level`` is
-    None for a dataset rendered without a lighting plan."""
+    None for a dataset rendered without a lighting plan. ``probe`` (optional): the probe's
+    samples and its estimated Monte Carlo error (``sigma_ev``, 1 sigma, EV) per view."""
     error_ev = None
     if target_lux is not None and achieved_lux is not None and target_lux > 0 and achieved_lux > 0:
         error_ev = math.log2(achieved_lux / target_lux)
@@ -87,4 +88,6 @@ def light_record(level: LightLevel | None, target_lux: float | None, achieved_lu
         "stats": dict(stats),
         "render": dict(render),
     }
+    if probe is not None:
+        entry["probe"] = dict(probe)
     return round_floats(entry)

@@ -57,7 +57,7 @@ def preview(recipe_path: str, out_png: str | None = None, views: int = 3, spp: i
     rows = []
     labels = []
     for view in vs:
-        vi = render_view_inputs(plan, scene, view, renderer)
+        vi = render_view_inputs(loose, scene, view, renderer)  # loose: the probe needs no extra rounds
         tiles, row_labels = [], []
         for image in develop_levels(loose, scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
                                     fixed, {}):

@@ -23,6 +23,7 @@ from lightlab.bop.gt_info import compute_gt_info, quantize_depth
 from lightlab.bop.writer import SceneWriter
 from lightlab.camera.develop import develop_levels, plan_levels
 from lightlab.camera.exposure import Exposure, fixed_exposure
+from lightlab.lighting import photometry as ph
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
 from lightlab.rendering.scene import SceneRenderer
@@ -57,13 +58,22 @@ class ViewInputs:
     images: dict  # group -> (H, W, 3) float32 linear radiance at unit scale
     unit_lux: dict  # group -> calibration probe reading (lux at unit scale)
     check_lux: dict  # group -> independent verification reading
+    probe_record: dict | None = None  # the probe's samples and estimated error (scene_light "probe")
+
+
+def level_fractions(lighting: T.LightingPlan, groups) -> dict[str, float]:
+    """Each group's fraction of a light level at the probe (the same at every level)."""
+    roles = dict(lighting.group_roles)
+    return ph.group_targets_lux(1.0, lighting.key_to_ambient_stops, lighting.projector_fraction,
+                                {g: roles[g] for g in groups})
 
 
 def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, renderer,
                        timings: dict | None = None) -> ViewInputs:
     """Ray-cast ground truth, render each light group once, probe each group (two
     independent readings per render: calibrate with one, verify with the other, so the
-    achieved level is measured, not echoed). ``timings`` accumulates seconds per stage."""
+    achieved level is measured, not echoed; sampled until their estimated Monte Carlo error
+    is well inside the tolerance). ``timings`` accumulates seconds per stage."""
     timings = timings if timings is not None else defaultdict(float)
     depth_scale = plan.output.depth_scale
     t = time.perf_counter()
@@ -77,11 +87,13 @@ def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec
     timings["render"] += time.perf_counter() - t
     t = time.perf_counter()
     seed = probe_seed(view.render_seed, view.im_id)
-    readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed, 2)
-                for g in scene.light_groups}
+    lighting = plan.lighting
+    weights = None if lighting is None else level_fractions(lighting, scene.light_groups)
+    cal = renderer.calibrate_probe(view, weights, plan.probe, scene.probe_position_m, seed,
+                                   lighting.tolerance_ev if lighting is not None else plan.probe.tolerance_ev)
     timings["probe"] += time.perf_counter() - t
-    return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images,
-                      {g: r[0] for g, r in readings.items()}, {g: r[1] for g, r in readings.items()})
+    return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images, cal.unit_lux, cal.check_lux,
+                      cal.record())
 
 
 @dataclass
@@ -105,7 +117,7 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
     plan, result, timings = out.plan, out.result, out.timings
     t = time.perf_counter()
     developed = develop_levels(plan, out.scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
-                               out.fixed_exposure, out.render_record)
+                               out.fixed_exposure, out.render_record, probe_record=vi.probe_record)
     n_images = 0
     for image in developed:
         timings["camera"] += time.perf_counter() - t

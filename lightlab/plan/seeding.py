@@ -18,6 +18,8 @@ import numpy as np
 _SCENE_STREAM = zlib.crc32(b"scene")
 # Salt of the probe's sampler seed (a prime, so it never coincides with an im_id).
 _PROBE_SALT = 7919
+# Salt of the probe's extra rounds (ASCII "PRND").
+_PROBE_ROUND_SALT = 0x5052_4E44
 # Salt of the sensor's fixed pattern (PRNU): ASCII "PRNU".
 _PRNU_SALT = 0x5052_4E55
 # Numpy/torch sub-stream of a model unit's seed for the refiner phase.
@@ -49,6 +51,15 @@ def draw_uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
 def probe_seed(render_seed: int, im_id: int) -> int:
     """The calibration probe's sampler seed (< 2**32) for a view, independent of its render seed."""
     return int(np.random.SeedSequence([render_seed, im_id, _PROBE_SALT]).generate_state(1)[0])
+
+
+def probe_round_seed(probe_seed_value: int, round_index: int) -> int:
+    """Sampler seed (< 2**32) of the probe's extra render number ``round_index`` (>= 1) of a
+    view; round 0 uses the view's :func:`probe_seed` itself, so extra rounds never change it."""
+    if int(round_index) == 0:
+        return int(probe_seed_value)
+    return int(np.random.SeedSequence([int(probe_seed_value), int(round_index), _PROBE_ROUND_SALT]
+                                      ).generate_state(1)[0])
 
 
 def level_noise_rng(noise_seed: int, level_index: int) -> np.random.Generator:

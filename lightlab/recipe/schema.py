@@ -343,6 +343,16 @@ class ProbeConfig(_Strict):
     radius_m: float = Field(_PROBE.radius_m, gt=0, le=0.5)
     tolerance_ev: float = Field(_PROBE.tolerance_ev, gt=0, le=2)
     hide_objects: bool = _PROBE.hide_objects
+    margin_sigma: float = Field(_PROBE.margin_sigma, ge=1, le=10, description=(
+        "the probe samples until the estimated 1-sigma error of the achieved level is tolerance_ev / margin_sigma"))
+    spp_max: int = Field(_PROBE.spp_max, ge=16, le=1 << 24, description=(
+        "cap on probe samples per reading (doubling from spp); past it the render stops, naming the group"))
+
+    @model_validator(mode="after")
+    def _spp_max(self):
+        if self.spp_max < self.spp:
+            raise ValueError(f"spp_max ({self.spp_max}) must be >= spp ({self.spp})")
+        return self
 
 
 class OutputConfig(_Strict):

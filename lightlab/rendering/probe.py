@@ -5,18 +5,28 @@ Mitsuba's ``irradiancemeter``).
 Probe scenes (support + disk + one group's emitters [+ objects]) are built once per
 renderer, group and probe setting; per view only their transforms change, through
 ``mi.traverse`` with opaque values, so one set of kernels serves every view.
+
+The probe measures its own Monte Carlo error (:func:`calibrate_groups`): besides the plain
+render (round 0), it renders rounds through Mitsuba's ``moment`` integrator, whose per-pixel
+second moment gives the variance of every reading exactly (spatial variation over the disk,
+e.g. a projector stripe edge, does not inflate it, unlike the spread between pixel subsets).
+It keeps adding rounds, doubling the samples of the groups that dominate the error, until the
+estimated error of the achieved level is a chosen fraction of the tolerance, or the cap.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from lightlab.errors import LightlabError
+from lightlab.errors import CalibrationError, LightlabError, Problem
 from lightlab.lighting.photometry import luminance_nit
+from lightlab.plan.seeding import probe_round_seed
 from lightlab.rendering import frames
 from lightlab.rendering.materials import rgb_value
 from lightlab.types import ProbeSpec
@@ -24,6 +34,8 @@ from lightlab.types import ProbeSpec
 PROBE_METER_OFFSET_M = 0.03
 PROBE_FILM_PX = 16  # probe camera film side (px); spp is spread over its pixels
 PROBE_DISK_ID = "lightlab_probe_disk"
+N_READINGS = 2  # calibration + independent check reading per probe render
+LN2 = math.log(2.0)
 
 
 class GroupProbe:
@@ -42,17 +54,19 @@ class GroupProbe:
         self._scenes: dict[tuple, tuple] = {}
 
     def _scene(self, group: str, probe: ProbeSpec, offset_m: float, n_px: int, spp_px: int,
-               disk_M: np.ndarray, meter_M: np.ndarray):
-        """(scene, traverse params) of ``group``'s probe. Callers always set the transforms
-        through the params, so the first call and later ones take the same (opaque) path and
-        agree to the last bit."""
-        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px)
+               disk_M: np.ndarray, meter_M: np.ndarray, moment: bool = False):
+        """(scene, traverse params) of ``group``'s probe; ``moment`` wraps the integrator in
+        Mitsuba's ``moment`` integrator (adds per-pixel first and second moments of XYZ).
+        Callers always set the transforms through the params, so the first call and later
+        ones take the same (opaque) path and agree to the last bit."""
+        key = (group, bool(probe.hide_objects), float(probe.radius_m), n_px, spp_px, bool(moment))
         if key in self._scenes:
             return self._scenes[key]
         # the whole square view lies on the disk: half-diagonal 0.9 r
         half_side = 0.9 * probe.radius_m / math.sqrt(2.0)
         fov_deg = math.degrees(2.0 * math.atan(half_side / offset_m))
-        d = {"type": "scene", "integrator": self._integrator,
+        integrator = {"type": "moment", "nested": self._integrator} if moment else self._integrator
+        d = {"type": "scene", "integrator": integrator,
              "sensor": {"type": "perspective", "to_world": frames.to_mitsuba_transform(meter_M),
                         "fov": fov_deg, "fov_axis": "y",
                         "film": {"type": "hdrfilm", "width": n_px, "height": n_px,
@@ -67,11 +81,10 @@ class GroupProbe:
         self._scenes[key] = (sc, mi.traverse(sc))
         return self._scenes[key]
 
-    def estimates(self, camera_center_m: np.ndarray, group: str, probe: ProbeSpec, position_m, seed: int,
-                  n_estimates: int, where: str) -> list[float]:
-        """``n_estimates`` statistically independent readings (lux) of ``group`` at unit scale on
-        a disk at ``position_m`` (m) facing ``camera_center_m``, from one render seeded with
-        ``seed``: the probe film's pixels are dealt to the estimates in a checkerboard, so every
+    def _render(self, camera_center_m: np.ndarray, group: str, probe: ProbeSpec, position_m, seed: int,
+                n_estimates: int, where: str, moment: bool):
+        """One probe render: (image (n_px, n_px, C) float64, pixel owner (n_px, n_px), spp per
+        pixel). Pixels are dealt to the ``n_estimates`` estimates in a checkerboard, so every
         estimate covers the whole disk (a striped projector edge crossing the disk affects all
         alike) with about ``probe.spp`` samples of its own."""
         if not probe.radius_m > 0 or probe.spp < 1:
@@ -91,8 +104,8 @@ class GroupProbe:
         n_est = int(n_estimates)
         if n_est < 1:
             raise LightlabError("n_estimates must be >= 1", where="probe", expected=">= 1", found=str(n_est))
-        spp_px = max(1, int(math.ceil(n_est * probe.spp / (n_px * n_px))))
-        sc, params = self._scene(group, probe, offset, n_px, spp_px, disk_M, meter_M)
+        spp_px = probe_spp_per_pixel(probe.spp, n_est)
+        sc, params = self._scene(group, probe, offset, n_px, spp_px, disk_M, meter_M, moment)
         # per-view update of the cached probe scene (opaque: no kernel recompilation)
         for key, M in (("sensor.to_world", meter_M), (f"{PROBE_DISK_ID}.to_world", disk_M)):
             if self._jit:
@@ -102,10 +115,213 @@ class GroupProbe:
             else:
                 params[key] = frames.to_mitsuba_transform(M)
         params.update()
-        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_px, 3)
+        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_px, C)
         if not np.isfinite(img).all():
             raise LightlabError("probe render produced non-finite values", where=where,
                                 expected="finite radiance", found="NaN/inf")
         yy, xx = np.mgrid[0:n_px, 0:n_px]
-        owner = (xx + yy) % n_est
-        return [float(math.pi * luminance_nit(img[owner == k].mean(axis=0))) for k in range(n_est)]
+        return img, (xx + yy) % n_est, spp_px, sc
+
+    def estimates(self, camera_center_m: np.ndarray, group: str, probe: ProbeSpec, position_m, seed: int,
+                  n_estimates: int, where: str) -> list[float]:
+        """``n_estimates`` statistically independent readings (lux) of ``group`` at unit scale on
+        a disk at ``position_m`` (m) facing ``camera_center_m``, from one render seeded with
+        ``seed``: the probe film's pixels are dealt to the estimates in a checkerboard, so every
+        estimate covers the whole disk (a striped projector edge crossing the disk affects all
+        alike) with about ``probe.spp`` samples of its own."""
+        img, owner, _, _ = self._render(camera_center_m, group, probe, position_m, seed, n_estimates, where, False)
+        return [float(math.pi * luminance_nit(img[owner == k].mean(axis=0))) for k in range(int(n_estimates))]
+
+    def estimates_with_variance(self, camera_center_m: np.ndarray, group: str, probe: ProbeSpec, position_m,
+                                seed: int, n_estimates: int, where: str) -> tuple[list[float], list[float]]:
+        """As :meth:`estimates` (a statistically equivalent render through Mitsuba's ``moment``
+        integrator), plus the Monte Carlo variance (lux^2) of each reading, from the per-pixel
+        second moment of luminance: Var(mean) = sum_p s_p^2 / spp_px / N^2 over the N pixels of
+        an estimate, with s_p^2 = (m2 - m1^2) spp_px / (spp_px - 1) the sample variance in pixel p."""
+        img, owner, spp_px, sc = self._render(camera_center_m, group, probe, position_m, seed, n_estimates,
+                                              where, True)
+        names = list(sc.integrator().aov_names())
+        # channels: R, G, B, then the AOVs in aov_names() order
+        y1 = img[..., 3 + names.index("nested.Y")]
+        y2 = img[..., 3 + names.index("m2_nested.Y")]
+        # float32 cancellation can make m2 - m1^2 slightly negative for a noiseless pixel
+        s2 = np.maximum(y2 - y1 * y1, 0.0) * (spp_px / max(spp_px - 1, 1))
+        means, variances = [], []
+        for k in range(int(n_estimates)):
+            sel = owner == k
+            n = int(sel.sum())
+            means.append(float(math.pi * luminance_nit(img[sel][:, :3].mean(axis=0))))
+            variances.append(float(math.pi ** 2 * s2[sel].sum() / spp_px / (n * n)))
+        return means, variances
+
+
+def probe_spp_per_pixel(spp_per_estimate: int, n_estimates: int = N_READINGS) -> int:
+    """Samples per probe-film pixel for ``spp_per_estimate`` samples in each of ``n_estimates``
+    checkerboard estimates."""
+    return max(1, int(math.ceil(int(n_estimates) * int(spp_per_estimate) / (PROBE_FILM_PX * PROBE_FILM_PX))))
+
+
+@dataclass(frozen=True)
+class GroupCalibration:
+    """One light group's probe result at one view: the calibration and the independent check
+    reading (lux at unit scale), their estimated Monte Carlo standard errors (lux), the
+    samples behind each reading and the probe renders it took."""
+
+    unit_lux: float
+    check_lux: float
+    unit_se_lux: float
+    check_se_lux: float
+    samples_per_reading: int
+    renders: int
+
+    def record(self) -> dict:
+        return {"unit_lux": self.unit_lux, "check_lux": self.check_lux, "unit_se_lux": self.unit_se_lux,
+                "check_se_lux": self.check_se_lux, "samples_per_reading": self.samples_per_reading,
+                "renders": self.renders}
+
+
+@dataclass(frozen=True)
+class ViewCalibration:
+    """The probe result of one view: per group, and the estimated 1-sigma Monte Carlo error
+    (EV) of the achieved level as the develop step checks it (calibration vs check reading)."""
+
+    groups: dict[str, GroupCalibration]
+    sigma_ev: float
+    target_sigma_ev: float
+    margin_sigma: float
+
+    @property
+    def unit_lux(self) -> dict[str, float]:
+        return {g: c.unit_lux for g, c in self.groups.items()}
+
+    @property
+    def check_lux(self) -> dict[str, float]:
+        return {g: c.check_lux for g, c in self.groups.items()}
+
+    def record(self) -> dict:
+        """The ``probe`` block of ``scene_light.json``."""
+        return {"sigma_ev": self.sigma_ev, "target_sigma_ev": self.target_sigma_ev,
+                "margin_sigma": self.margin_sigma,
+                "samples": int(sum(N_READINGS * c.samples_per_reading for c in self.groups.values())),
+                "groups": {g: c.record() for g, c in self.groups.items()}}
+
+
+@dataclass
+class _GroupState:
+    means: list[tuple[float, float]]  # per used round: (calibration, check) reading (lux)
+    variances: list[tuple[float, float]]  # per moment round: their MC variances (lux^2)
+    extra: tuple[float, float] | None  # the first moment round's readings, used from 2 rounds on
+    renders: int
+
+    def n_used(self) -> int:
+        return len(self.means)
+
+    def estimate(self) -> tuple[float, float, float, float]:
+        """(calibration lux, check lux, their standard errors): the mean over the used rounds;
+        every round has the same estimator (same spp and film), so the per-round variance is
+        the mean of the moment rounds' variances, divided by the rounds used."""
+        r = len(self.means)
+        u = float(np.mean([m[0] for m in self.means]))
+        c = float(np.mean([m[1] for m in self.means]))
+        vu = float(np.mean([v[0] for v in self.variances])) / r
+        vc = float(np.mean([v[1] for v in self.variances])) / r
+        return u, c, math.sqrt(vu), math.sqrt(vc)
+
+
+def _rel_var(mean: float, se: float) -> float:
+    """Relative variance se^2 / mean^2; 0 for a reading that is exactly 0 with no spread (a
+    group that does not reach the probe: the scale solver reports it)."""
+    if mean > 0:
+        return (se / mean) ** 2
+    return 0.0 if se == 0 else math.inf
+
+
+def level_sigma_ev(weights: Mapping[str, float], estimates: Mapping[str, tuple[float, float, float, float]]
+                   ) -> tuple[float, dict[str, float]]:
+    """Estimated 1-sigma error (EV) of the achieved level log2(sum_g s_g c_g / E), with
+    s_g = w_g E / u_g, and each group's share of its variance (EV^2). To first order the
+    relative error is sum_g w_g (dc_g / c_g - du_g / u_g), so its variance is
+    sum_g w_g^2 (se_u^2 / u^2 + se_c^2 / c^2); ``weights`` are the groups' fractions of the
+    level at the probe, ``estimates`` (u, c, se_u, se_c) in lux."""
+    contrib = {}
+    for g, (u, c, su, sc) in estimates.items():
+        w = float(weights.get(g, 0.0))
+        contrib[g] = 0.0 if w == 0 else w * w * (_rel_var(u, su) + _rel_var(c, sc)) / (LN2 * LN2)
+    return math.sqrt(sum(contrib.values())), contrib
+
+
+def calibrate_groups(read_plain: Callable[[str, int], Sequence[float]],
+                     read_moment: Callable[[str, int], tuple[Sequence[float], Sequence[float]]],
+                     groups: Sequence[str], weights: Mapping[str, float] | None, probe: ProbeSpec,
+                     tolerance_ev: float, seed: int, where: str) -> ViewCalibration:
+    """Probe every group until the achieved level is verified within tolerance with margin.
+
+    ``read_plain(group, seed)`` gives the two readings (lux) of one plain probe render,
+    ``read_moment(group, seed)`` two readings and their MC variances (lux^2) of one ``moment``
+    render; each has ``probe.spp`` samples per reading. ``weights``: each group's fraction of
+    the level at the probe (None without a lighting plan: weights then follow the readings
+    and nothing is enforced).
+
+    Round 0 is the plain render seeded with ``seed`` (so a probe that is precise enough at
+    ``probe.spp`` gives exactly the readings it always gave); round r >= 1 is a ``moment``
+    render seeded with ``probe_round_seed(seed, r)`` (the same for every group, as the view's
+    renders). While the estimated error sigma (EV) of the achieved level exceeds
+    ``tolerance_ev / probe.margin_sigma``, the groups that carry more than their share of the
+    variance double their rounds, up to ``probe.spp_max`` samples per reading; past the cap it
+    raises :class:`CalibrationError` naming the group that dominates and what to change."""
+    z = float(probe.margin_sigma)
+    target = float(tolerance_ev) / z
+    max_rounds = max(1, int(probe.spp_max) // int(probe.spp))
+    states: dict[str, _GroupState] = {}
+    for g in groups:
+        u0, c0 = read_plain(g, seed)[:2]
+        (u1, c1), (vu1, vc1) = read_moment(g, probe_round_seed(seed, 1))
+        states[g] = _GroupState([(u0, c0)], [(vu1, vc1)], (u1, c1), 2)
+
+    def grow(g: str, rounds: int) -> None:
+        st = states[g]
+        while st.n_used() < rounds:
+            r = st.n_used()
+            if r == 1:  # the variance round joins the mean
+                st.means.append(st.extra)
+                continue
+            (u, c), (vu, vc) = read_moment(g, probe_round_seed(seed, r))
+            st.means.append((u, c))
+            st.variances.append((vu, vc))
+            st.renders += 1
+
+    adaptive = weights is not None
+    if not adaptive:  # absolute strengths: nothing to calibrate, so only report the error
+        est = {g: st.estimate() for g, st in states.items()}
+        total = sum(e[1] for e in est.values())
+        weights = {g: (e[1] / total if total > 0 else 0.0) for g, e in est.items()}
+    while True:
+        est = {g: st.estimate() for g, st in states.items()}
+        sigma, contrib = level_sigma_ev(weights, est)
+        if sigma <= target or not adaptive:
+            break
+        active = [g for g in groups if contrib[g] > 0]
+        share = target * target / max(len(active), 1)
+        todo = [g for g in active if contrib[g] > share and states[g].n_used() < max_rounds]
+        if not todo:  # the dominant groups are capped: lower the others' error instead
+            todo = [g for g in active if states[g].n_used() < max_rounds]
+        if not todo:
+            worst = max(active, key=lambda g: contrib[g])
+            raise CalibrationError(Problem(
+                f"the probe cannot verify the light level within {tolerance_ev} EV: its estimated Monte Carlo "
+                f"error is +/-{sigma:.3g} EV (1 sigma) after {states[worst].n_used() * int(probe.spp)} samples per "
+                f"reading; group {worst!r} contributes +/-{math.sqrt(contrib[worst]):.3g} EV",
+                where=f"{where}: group {worst!r}",
+                expected=f"1-sigma error <= tolerance_ev / margin_sigma = {target:.3g} EV: raise probe.spp_max "
+                         f"(4x the samples halve the error), or probe.tolerance_ev; a group this noisy at the probe "
+                         f"is lit mostly indirectly there (e.g. through the objects with probe.hide_objects: false)",
+                found=f"+/-{sigma:.3g} EV at probe.spp_max = {probe.spp_max}"))
+        for g in todo:
+            grow(g, min(2 * states[g].n_used(), max_rounds))
+
+    per_round = probe_spp_per_pixel(probe.spp) * PROBE_FILM_PX * PROBE_FILM_PX // N_READINGS
+    cal = {}
+    for g, st in states.items():
+        u, c, su, sc = st.estimate()
+        cal[g] = GroupCalibration(u, c, su, sc, st.n_used() * per_round, st.renders)
+    return ViewCalibration(cal, sigma, target, z)

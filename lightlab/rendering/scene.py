@@ -28,7 +28,7 @@ from lightlab.errors import LightlabError
 from lightlab.rendering import frames
 from lightlab.rendering.emitters import BitmapCache, group_emitters, safe_id
 from lightlab.rendering.materials import bsdf_dict, warn_glass_depth
-from lightlab.rendering.probe import GroupProbe
+from lightlab.rendering.probe import GroupProbe, ViewCalibration, calibrate_groups
 from lightlab.rendering.raycast import LABEL_BACKGROUND, LABEL_CLUTTER, GroundTruth, GroundTruthCaster
 from lightlab.rendering.backend import set_variant
 from lightlab.rendering.variants import resolve_variant
@@ -301,6 +301,29 @@ class SceneRenderer:
                                          where=f"scene {self.spec.unit_id} view {view.im_id} group {group!r}")
         self._timer.add("probe", time.perf_counter() - t0)
         return readings
+
+    def calibrate_probe(self, view: ViewSpec, weights, probe: ProbeSpec, position_m, seed: int,
+                        tolerance_ev: float) -> ViewCalibration:
+        """Calibration and check readings (lux at unit scale) of every light group at
+        ``position_m`` (m), sampled until the estimated Monte Carlo error of the achieved level
+        is ``tolerance_ev / probe.margin_sigma`` (EV); ``weights``: each group's fraction of a
+        level at the probe (None without a lighting plan). See
+        :func:`lightlab.rendering.probe.calibrate_groups`."""
+        t0 = time.perf_counter()
+        set_variant(self.variant)
+        where = f"scene {self.spec.unit_id} view {view.im_id}"
+        center = view.camera_center_m
+
+        def plain(group: str, s: int):
+            return self._probe.estimates(center, group, probe, position_m, s, 2, where=f"{where} group {group!r}")
+
+        def moment(group: str, s: int):
+            return self._probe.estimates_with_variance(center, group, probe, position_m, s, 2,
+                                                       where=f"{where} group {group!r}")
+
+        cal = calibrate_groups(plain, moment, self._groups, weights, probe, tolerance_ev, int(seed), where)
+        self._timer.add("probe", time.perf_counter() - t0)
+        return cal
 
     # ------------------------------------------------------------------ info
     @property

@@ -1,0 +1,139 @@
+"""The probe estimates its own Monte Carlo error and samples until the achieved level is
+verified within tolerance with margin; it fails, naming the group, only past its cap."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lightlab.errors import CalibrationError
+from lightlab.plan.seeding import probe_round_seed, probe_seed
+from lightlab.rendering.probe import calibrate_groups, level_sigma_ev
+from lightlab.types import ProbeSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _fake_probe(true_lux: dict, rel_sd: dict):
+    """Readers whose two readings are Gaussian around ``true_lux`` with relative sd
+    ``rel_sd`` per render, seeded by (group, seed) so they are deterministic; the moment
+    reader reports the true variance, as the moment integrator estimates it."""
+    calls = []
+
+    def draw(group, seed):
+        rng = np.random.default_rng([seed, sum(map(ord, group))])
+        sd = rel_sd[group] * true_lux[group]
+        return [float(true_lux[group] + sd * rng.standard_normal()) for _ in range(2)], sd * sd
+
+    def plain(group, seed):
+        calls.append(("plain", group, seed))
+        return draw(group, seed)[0]
+
+    def moment(group, seed):
+        calls.append(("moment", group, seed))
+        means, var = draw(group, seed)
+        return means, [var, var]
+
+    return plain, moment, calls
+
+
+def test_sigma_formula_matches_first_order_error_propagation():
+    # one group of weight 1: sigma = sqrt(ru^2 + rc^2) / ln 2
+    sigma, contrib = level_sigma_ev({"a": 1.0}, {"a": (100.0, 100.0, 1.0, 2.0)})
+    assert sigma == pytest.approx(math.sqrt(0.01 ** 2 + 0.02 ** 2) / math.log(2))
+    # a group with no weight (e.g. a disabled projector) does not count
+    sigma2, contrib2 = level_sigma_ev({"a": 1.0, "b": 0.0}, {"a": (100.0, 100.0, 1.0, 2.0), "b": (1.0, 1.0, 1.0, 1.0)})
+    assert sigma2 == pytest.approx(sigma) and contrib2["b"] == 0.0
+
+
+def test_precise_probe_keeps_its_first_readings_and_seed():
+    plain, moment, calls = _fake_probe({"amb": 100.0, "key": 800.0}, {"amb": 0.001, "key": 0.001})
+    probe = ProbeSpec(spp=1024)
+    cal = calibrate_groups(plain, moment, ["amb", "key"], {"amb": 0.1, "key": 0.9}, probe, 0.05, 77, "test")
+    assert cal.sigma_ev <= cal.target_sigma_ev == pytest.approx(0.05 / probe.margin_sigma)
+    for g in ("amb", "key"):
+        assert [cal.groups[g].unit_lux, cal.groups[g].check_lux] == plain(g, 77)  # round 0, unchanged
+        assert cal.groups[g].samples_per_reading == 1024 and cal.groups[g].renders == 2
+    assert ("moment", "key", probe_round_seed(77, 1)) in calls
+
+
+def test_noisy_group_doubles_until_the_margin_and_only_that_group():
+    # key 3 % per render at weight 0.9: sigma ~ 0.055 EV; to reach 0.01 EV it needs ~32 rounds
+    true = {"amb": 100.0, "key": 1.0}
+    plain, moment, calls = _fake_probe(true, {"amb": 0.002, "key": 0.03})
+    probe = ProbeSpec(spp=1024, spp_max=1024 * 64)
+    w = {"amb": 0.1, "key": 0.9}
+    cal = calibrate_groups(plain, moment, ["amb", "key"], w, probe, 0.05, 5, "test")
+    assert cal.sigma_ev <= cal.target_sigma_ev
+    n_key = cal.groups["key"].samples_per_reading // 1024
+    assert n_key in (16, 32, 64) and cal.groups["amb"].samples_per_reading == 1024
+    # the achieved level (as develop checks it) is well within tolerance
+    achieved = sum(w[g] / cal.groups[g].unit_lux * cal.groups[g].check_lux for g in w)
+    assert abs(math.log2(achieved)) < 0.05
+    # deterministic: the same seeds again give the same result
+    plain2, moment2, _ = _fake_probe(true, {"amb": 0.002, "key": 0.03})
+    assert calibrate_groups(plain2, moment2, ["amb", "key"], w, probe, 0.05, 5, "test") == cal
+    # every extra round has its own seed derived from the view's probe seed
+    seeds = [s for kind, g, s in calls if g == "key"]
+    assert len(set(seeds)) == len(seeds) == n_key
+    assert seeds[0] == 5 and seeds[1:] == [probe_round_seed(5, r) for r in range(1, n_key)]
+
+
+def test_cap_reached_names_the_group_and_the_fix():
+    plain, moment, _ = _fake_probe({"amb": 100.0, "key": 1.0}, {"amb": 0.002, "key": 0.2})
+    probe = ProbeSpec(spp=1024, spp_max=4096)
+    with pytest.raises(CalibrationError) as exc:
+        calibrate_groups(plain, moment, ["amb", "key"], {"amb": 0.1, "key": 0.9}, probe, 0.05, 5, "scene test/000001 view 1")
+    text = str(exc.value)
+    assert "group 'key'" in text and "probe.spp_max" in text and "scene test/000001 view 1" in text
+
+
+def test_without_levels_nothing_is_enforced():
+    plain, moment, calls = _fake_probe({"a": 10.0}, {"a": 0.5})
+    cal = calibrate_groups(plain, moment, ["a"], None, ProbeSpec(spp=1024), 0.05, 1, "test")
+    assert cal.groups["a"].renders == 2 and cal.sigma_ev > cal.target_sigma_ev
+
+
+@pytest.mark.slow
+def test_reflective_recipe_view_that_failed_now_passes_with_margin():
+    """recipes/reflective_objects.yaml, test/000001 image 1: the old single 8192-spp probe
+    render gave +0.077 EV against a 0.05 EV tolerance (the key spot reaches the camera-facing
+    probe only by bounce light, so its reading is noisy). Image size does not enter the probe:
+    a 32x24 film keeps the test fast."""
+    from lightlab.camera.develop import develop_levels
+    from lightlab.camera.exposure import fixed_exposure
+    from lightlab.pipeline.unit import level_fractions, render_view_inputs
+    from lightlab.plan.build import plan_from_file
+    from lightlab.rendering.scene import SceneRenderer
+    from lightlab.rendering.variants import resolve_variant
+
+    plan = plan_from_file(ROOT / "recipes" / "reflective_objects.yaml",
+                          {"camera.width": 32, "camera.height": 24, "render.spp": 1, "splits.test.scenes": 2})
+    scene = next(s for s in plan.scenes if s.scene_id == 1)
+    view = next(v for v in scene.views if v.im_id == 1)
+    scene = dataclasses.replace(scene, views=(view,))
+    renderer = SceneRenderer(scene, plan.render, resolve_variant("auto").variant, plan.width, plan.height)
+    tol = plan.lighting.tolerance_ev
+    w = level_fractions(plan.lighting, scene.light_groups)
+    seed = probe_seed(view.render_seed, view.im_id)
+
+    # the old probe: one render per group, calibrate with one reading, check with the other
+    old = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed, 2)
+           for g in scene.light_groups}
+    old_err = math.log2(sum(w[g] / old[g][0] * old[g][1] for g in w))
+    assert abs(old_err) > tol, old_err  # the case really failed before
+
+    vi = render_view_inputs(plan, scene, view, renderer)
+    probe_rec = vi.probe_record
+    assert probe_rec["sigma_ev"] <= tol / plan.probe.margin_sigma
+    assert probe_rec["groups"]["key"]["samples_per_reading"] > plan.probe.spp  # it sampled more where needed
+    fixed = fixed_exposure(plan.exposure, plan.lighting) if plan.exposure.mode == "fixed" else None
+    images = list(develop_levels(plan, scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib, fixed, {},
+                                 probe_record=probe_rec))
+    for image in images:
+        assert abs(image.error_ev) <= tol / 2, image.error_ev  # passes with margin
+        assert image.light_record["probe"]["sigma_ev"] == pytest.approx(probe_rec["sigma_ev"], rel=1e-5)
