@@ -308,6 +308,7 @@ class RenderSettings:
     max_depth: int = 12
     rfilter: str = "box"  # bit-reproducible on LLVM; gaussian is not (atomic splat order)
     integrator: str = "path"
+    denoise: str = "none"  # none | oidn: each group's render denoised (linear HDR) before mixing
 
 
 @dataclass(frozen=True, eq=False)

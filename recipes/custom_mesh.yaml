@@ -31,4 +31,4 @@ lighting:
   groups:
     ambient: {type: envmap, map: overcast, scale: 0.05}          # 0.05 x the map's cd/m^2
     key: {type: point, intensity_cd: 300, distance_m: 1.0, elevation_deg: 60, cct_k: 3200}
-render: {variant: auto, spp: 32, max_depth: 10}
+render: {variant: auto, spp: 32, max_depth: 10, denoise: oidn}   # OIDN per light group, before mixing

@@ -31,6 +31,6 @@ lighting:
   reference: L3
   key_to_ambient_stops: 3
   projector_fraction: 0.3
-render: {variant: auto, spp: 64, max_depth: 12}
+render: {variant: auto, spp: 64, max_depth: 12, denoise: oidn}   # OIDN per light group, before mixing
 probe: {spp: 8192, tolerance_ev: 0.05}
 output: {write_exr: true}

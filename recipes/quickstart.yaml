@@ -26,5 +26,5 @@ lighting:
   levels: decade            # L1..L5 = 10, 100, 1000, 10000, 100000 lux at the objects
   reference: L3
   key_to_ambient_stops: 3
-render: {variant: auto, spp: 32, max_depth: 8}
+render: {variant: auto, spp: 32, max_depth: 8, denoise: oidn}    # OIDN per light group, before mixing
 probe: {spp: 8192}

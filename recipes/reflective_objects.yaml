@@ -30,5 +30,5 @@ lighting:
   levels: {L3: 1000}
   reference: L3
   key_to_ambient_stops: 3
-render: {variant: auto, spp: 64, max_depth: 12}
+render: {variant: auto, spp: 64, max_depth: 12, denoise: oidn}   # OIDN per light group, before mixing
 probe: {spp: 8192}

@@ -35,9 +35,11 @@ else
 fi
 
 # torch is pinned: 2.13.0 is the CPU wheel; an unpinned torch pulls a multi-GB CUDA build.
-if ! "$PY" -c "import lightlab, mitsuba, torch, pytest" >/dev/null 2>&1 \
+# pyoidn (extra `denoise`) is Intel Open Image Denoise for render.denoise: oidn.
+if ! "$PY" -c "import lightlab, mitsuba, torch, pytest, pyoidn" >/dev/null 2>&1 \
    || ! "$PY" -m pip show lightlab >/dev/null 2>&1; then
-  echo "setup: pip install -e '.[eval,test]'"
-  "$PY" -m pip install -q --disable-pip-version-check -e ".[eval,test]" 2>&1 | grep -v "^WARNING: Location" || true
+  echo "setup: pip install -e '.[eval,test,denoise]'"
+  "$PY" -m pip install -q --disable-pip-version-check -e ".[eval,test,denoise]" 2>&1 | grep -v "^WARNING: Location" || true
   "$PY" -c "import lightlab, mitsuba, torch" || { echo "setup: pip install failed"; exit 1; }
+  "$PY" -c "import pyoidn" || echo "setup: warning: pyoidn missing; render.denoise: oidn renders undenoised"
 fi

@@ -229,7 +229,8 @@ class SceneWriter:
                   gt: Sequence[tuple[int, np.ndarray, np.ndarray]], infos: Sequence[Mapping],
                   masks: Sequence[np.ndarray], masks_visib: Sequence[np.ndarray],
                   depth_uint16: np.ndarray, rgb_uint8: np.ndarray | None = None,
-                  hdr_float32: np.ndarray | None = None, light_record: Mapping | None = None) -> None:
+                  hdr_float32: np.ndarray | None = None, light_record: Mapping | None = None,
+                  hdr_layers: Mapping[str, np.ndarray] | None = None) -> None:
         """Write one image's files and keep its JSON entries.
 
         - ``K`` (3, 3) px; ``R_w2c`` (3, 3) and ``t_w2c_mm`` (3,) mm, or None to omit;
@@ -238,8 +239,9 @@ class SceneWriter:
           ``infos``/``masks``/``masks_visib`` in the same order (see
           :func:`lightlab.bop.gt_info.compute_gt_info`); masks bool (H, W).
         - ``depth_uint16`` (H, W) PNG values; ``rgb_uint8`` (H, W, 3) sRGB;
-          ``hdr_float32`` (H, W, 3) linear (``hdr/*.exr``); ``light_record`` the
-          ``scene_light.json`` entry.
+          ``hdr_float32`` (H, W, 3) linear (``hdr/*.exr``), with ``hdr_layers`` (name -> (H, W, 3),
+          e.g. ``raw``: the undenoised radiance) as extra layers of the same file; ``light_record``
+          the ``scene_light.json`` entry.
         """
         im_id = int(im_id)
         if im_id in self._camera:
@@ -281,7 +283,8 @@ class SceneWriter:
                 raise ValueError(f"image {im_id}: rgb must be uint8 {(h, w)}, got {rgb.dtype} {rgb.shape}")
             self._put(f"rgb/{png_name}", png_bytes(rgb), geometry=False)
         if hdr_float32 is not None:
-            write_exr_float32(self.dir / "hdr" / layout.image_file_name(im_id, ".exr"), hdr_float32)
+            write_exr_float32(self.dir / "hdr" / layout.image_file_name(im_id, ".exr"), hdr_float32,
+                              layers=hdr_layers)
         self._camera[im_id] = cam
         self._gt[im_id] = gt_entries
         self._gt_info[im_id] = info_entries

@@ -34,6 +34,7 @@ class DevelopedImage:
     stats: dict
     light_record: dict  # the scene_light.json entry
     error_ev: float | None  # achieved vs target illuminance (None without levels)
+    raw_radiance_nit: np.ndarray | None = None  # the same mix of the undenoised renders (if given)
 
 
 def plan_levels(plan: DatasetPlan) -> list[LightLevel | None]:
@@ -81,7 +82,8 @@ def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, leve
 def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: Mapping[str, np.ndarray],
                    unit_lux: Mapping[str, float], check_lux: Mapping[str, float],
                    masks_visib: Sequence[np.ndarray], fixed_exposure_value: Exposure | None,
-                   render_record: dict, probe_record: dict | None = None) -> Iterator[DevelopedImage]:
+                   render_record: dict, probe_record: dict | None = None,
+                   raw_images: Mapping[str, np.ndarray] | None = None) -> Iterator[DevelopedImage]:
     """Develop one view at every level of the plan (in ladder order).
 
     ``images``: group -> (H, W, 3) float32 unit-scale radiance (cd/m^2); ``unit_lux`` and
@@ -89,7 +91,8 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
     ``masks_visib``: bool (H, W) per annotated instance (for object metering and stats);
     ``fixed_exposure_value``: the fixed exposure, or None for auto exposure per image;
     ``render_record``: the renderer's settings for the record (the view's seed is added);
-    ``probe_record``: the probe's samples and estimated error (the record's ``probe`` block)."""
+    ``probe_record``: the probe's samples and estimated error (the record's ``probe`` block);
+    ``raw_images``: the undenoised group renders, mixed alike into ``raw_radiance_nit``."""
     lighting = plan.lighting
     roles = dict(lighting.group_roles) if lighting else {}
     vis_masks = {gt_id: m for gt_id, m in enumerate(masks_visib)}
@@ -119,4 +122,5 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
             tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
             key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
             projector_fraction=lighting.projector_fraction if lighting else None, probe=probe_record)
-        yield DevelopedImage(level, radiance, cap, stats, record, err_ev)
+        raw = ph.mix_groups(raw_images, scales) if raw_images is not None else None
+        yield DevelopedImage(level, radiance, cap, stats, record, err_ev, raw)

@@ -168,25 +168,37 @@ def read_png(path: str | os.PathLike) -> np.ndarray:
         return np.array(im)
 
 
-def write_exr_float32(path: str | os.PathLike, rgb: np.ndarray) -> Path:
+def write_exr_float32(path: str | os.PathLike, rgb: np.ndarray,
+                      layers: "dict[str, np.ndarray] | None" = None) -> Path:
     """Write a linear float32 (H, W, 3) image as a ZIP-compressed EXR, atomically.
 
     float32 on purpose: float16 overflows at 65 504 cd/m^2 and the sun is ~1e9.
+    ``layers`` (name -> (H, W, 3)) adds channels ``name.R/G/B`` (e.g. ``raw``); readers
+    that take ``RGB`` (:func:`read_exr`) see only the main image.
     """
     arr = np.ascontiguousarray(rgb, dtype=np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    channels = {"RGB": arr}
+    for name, img in (layers or {}).items():
+        lay = np.asarray(img, dtype=np.float32)
+        if lay.shape != arr.shape:
+            raise ValueError(f"EXR layer {name!r} is {lay.shape}, the image {arr.shape}")
+        for k, c in enumerate("RGB"):
+            channels[f"{name}.{c}"] = np.ascontiguousarray(lay[..., k])
 
     def write(tmp: Path) -> None:
-        with OpenEXR.File(header, {"RGB": arr}) as f:
+        with OpenEXR.File(header, channels) as f:
             f.write(str(tmp))
 
     return atomic_write_via(path, write)
 
 
-def read_exr(path: str | os.PathLike) -> np.ndarray:
-    """Read an EXR's RGB channels as float32 (H, W, 3)."""
+def read_exr(path: str | os.PathLike, layer: str | None = None) -> np.ndarray:
+    """Read an EXR's RGB channels (or those of ``layer``, e.g. ``raw``) as float32 (H, W, 3)."""
     with OpenEXR.File(str(path)) as f:
         ch = f.channels()
+        if layer is not None:  # OpenEXR groups name.R/G/B into one (H, W, 3) entry ``name``
+            return np.asarray(ch[layer].pixels, dtype=np.float32)
         if "RGB" in ch:
             return np.asarray(ch["RGB"].pixels, dtype=np.float32)
         if "RGBA" in ch:

@@ -59,6 +59,7 @@ class ViewInputs:
     unit_lux: dict  # group -> calibration probe reading (lux at unit scale)
     check_lux: dict  # group -> independent verification reading
     probe_record: dict | None = None  # the probe's samples and estimated error (scene_light "probe")
+    raw_images: dict | None = None  # group -> undenoised render, when ``images`` are denoised
 
 
 def level_fractions(lighting: T.LightingPlan, groups) -> dict[str, float]:
@@ -83,8 +84,13 @@ def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec
                                                 plan.output.delta_mm)
     timings["ground_truth"] += time.perf_counter() - t
     t = time.perf_counter()
-    images = {g: renderer.render_group(view, g) for g in scene.light_groups}
+    raw = {g: renderer.render_group(view, g) for g in scene.light_groups}
     timings["render"] += time.perf_counter() - t
+    images = raw
+    if renderer.denoiser.active:
+        t = time.perf_counter()
+        images = renderer.denoise_groups(view, raw)  # linear HDR, per group, before mixing
+        timings["denoise"] += time.perf_counter() - t
     t = time.perf_counter()
     seed = probe_seed(view.render_seed, view.im_id)
     lighting = plan.lighting
@@ -93,7 +99,7 @@ def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec
                                    lighting.tolerance_ev if lighting is not None else plan.probe.tolerance_ev)
     timings["probe"] += time.perf_counter() - t
     return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images, cal.unit_lux, cal.check_lux,
-                      cal.record())
+                      cal.record(), raw if images is not raw else None)
 
 
 @dataclass
@@ -117,7 +123,8 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
     plan, result, timings = out.plan, out.result, out.timings
     t = time.perf_counter()
     developed = develop_levels(plan, out.scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
-                               out.fixed_exposure, out.render_record, probe_record=vi.probe_record)
+                               out.fixed_exposure, out.render_record, probe_record=vi.probe_record,
+                               raw_images=vi.raw_images if plan.output.write_exr else None)
     n_images = 0
     for image in developed:
         timings["camera"] += time.perf_counter() - t
@@ -133,7 +140,9 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
             view.im_id, view.K, view.R_w2c, t_w2c_mm, plan.output.depth_scale, gt_poses, vi.infos, vi.masks,
             vi.masks_visib, vi.depth_png, rgb_uint8=image.capture.rgb8,
             hdr_float32=image.radiance_nit.astype(np.float32) if plan.output.write_exr else None,
-            light_record=image.light_record)
+            light_record=image.light_record,
+            hdr_layers={"raw": image.raw_radiance_nit} if plan.output.write_exr and image.raw_radiance_nit is not None
+            else None)
         timings["write"] += time.perf_counter() - t
         result.n_images += 1
         n_images += 1
@@ -167,6 +176,8 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     render_record = {"variant": variant, "spp": plan.render.spp, "max_depth": plan.render.max_depth,
                      "integrator": plan.render.integrator, "rfilter": plan.render.rfilter,
                      "mitsuba": renderer.mitsuba_version}
+    if plan.render.denoise != "none":  # (absent when off: records stay as they were)
+        render_record["denoise"] = renderer.denoiser.record()
     out = UnitOutput(plan, scene, fixed, render_record, writers, result, timings, on_image)
 
     output_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lightlab-output")

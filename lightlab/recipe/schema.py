@@ -336,6 +336,10 @@ class RenderConfig(_Strict):
     rfilter: Literal["box", "gaussian"] = Field(
         _RENDER.rfilter, description="box is bit-reproducible; gaussian splats across pixels with atomic adds whose "
         "order varies (last-bit differences between runs)")
+    denoise: Literal["none", "oidn"] = Field(
+        _RENDER.denoise, description="oidn: denoise each light group's render (Intel Open Image Denoise, linear HDR, "
+        "albedo + normal guided) before mixing and the camera; the raw render stays in hdr/ (layer raw) with "
+        "output.write_exr")
 
 
 class ProbeConfig(_Strict):

@@ -31,10 +31,13 @@ from lightlab.rendering.materials import bsdf_dict, warn_glass_depth
 from lightlab.rendering.probe import GroupProbe, ViewCalibration, calibrate_groups
 from lightlab.rendering.raycast import LABEL_BACKGROUND, LABEL_CLUTTER, GroundTruth, GroundTruthCaster
 from lightlab.rendering.backend import set_variant
+from lightlab.rendering.denoise import Denoiser
 from lightlab.rendering.variants import resolve_variant
 from lightlab.types import MaterialSpec, ProbeSpec, RenderSettings, SceneSpec, ViewSpec
 
 __all__ = ["GroundTruth", "SceneRenderer"]
+
+AUX = "\x00aux"  # key of the AOV scene among the per-scene sensor parameters (no group name has NUL)
 
 
 @dataclass
@@ -98,6 +101,9 @@ class SceneRenderer:
             self._group_scenes[g] = sc
             self._group_params[g] = mi.traverse(sc)
         self._view_of: dict[str, tuple | None] = {g: None for g in self._groups}
+        # albedo + shading-normal AOV scene for the denoiser, built on first use
+        self.denoiser = Denoiser(settings.denoise)
+        self._aux_scene = None
 
         gt_scene = self._load({"type": "scene", **self._shapes}, "ground-truth scene")
         object_scenes = {gt_id: self._load({"type": "scene", **{k: self._shapes[k] for k in keys}},
@@ -221,6 +227,7 @@ class SceneRenderer:
 
     # ------------------------------------------------------------------ rendering
     def _set_view(self, group: str, view: ViewSpec) -> None:
+        """Point the sensor of ``group``'s scene (or the aux scene, ``AUX``) at ``view``."""
         self._check_view(view)
         key = (np.asarray(view.K, dtype=np.float64).tobytes(),
                np.asarray(view.R_w2c, dtype=np.float64).tobytes(),
@@ -269,6 +276,39 @@ class SceneRenderer:
                 f"(variant {self.variant}, seed {view.render_seed}, spp {n})")
         self._timer.add("render", time.perf_counter() - t0)
         return np.ascontiguousarray(arr)
+
+    def render_aux(self, view: ViewSpec) -> tuple[np.ndarray, np.ndarray]:
+        """First-hit albedo (H, W, 3) and world-space shading normal (H, W, 3) of ``view`` (float32),
+        from Mitsuba's ``aov`` integrator with the groups' film, sampler, spp and seed (so its
+        anti-aliasing matches the colour renders); background pixels are 0."""
+        t0 = time.perf_counter()
+        set_variant(self.variant)
+        if self._aux_scene is None:
+            d = {"type": "scene", "integrator": {"type": "aov", "aovs": "albedo:albedo,nn:sh_normal"},
+                 "sensor": self._sensor_dict}
+            d.update(self._shapes)
+            self._aux_scene = self._load(d, "albedo/normal AOV scene")
+            self._group_params[AUX] = mi.traverse(self._aux_scene)
+            self._view_of[AUX] = None
+        self._set_view(AUX, view)
+        img = mi.render(self._aux_scene, seed=int(view.render_seed), spp=int(self.settings.spp))
+        arr = np.asarray(np.array(img), dtype=np.float32)
+        names = list(self._aux_scene.integrator().aov_names())
+        albedo = arr[..., [names.index(f"albedo.{c}") for c in "RGB"]]
+        normal = arr[..., [names.index(f"nn.{c}") for c in "XYZ"]]
+        self._timer.add("aux", time.perf_counter() - t0)
+        return np.nan_to_num(albedo), np.nan_to_num(normal)
+
+    def denoise_groups(self, view: ViewSpec, images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """``images`` (group -> unit-scale render) denoised per group with :attr:`denoiser`
+        guided by :meth:`render_aux`; ``images`` itself when the denoiser is off."""
+        if not self.denoiser.active:
+            return images
+        albedo, normal = self.render_aux(view)
+        t0 = time.perf_counter()
+        out = self.denoiser.denoise_groups(images, albedo, normal)
+        self._timer.add("denoise", time.perf_counter() - t0)
+        return out
 
     # ------------------------------------------------------------------ ground truth
     def ground_truth(self, view: ViewSpec) -> GroundTruth:
