@@ -36,6 +36,7 @@ class DevelopedImage:
     stats: dict
     light_record: dict  # the scene_light.json entry
     error_ev: float | None  # achieved vs target illuminance (None without levels)
+    raw_radiance_nit: np.ndarray | None = None  # the same mix of the undenoised renders (if given)
 
 
 def plan_levels(plan: DatasetPlan) -> list[LightLevel | None]:
@@ -88,15 +89,17 @@ def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, leve
         first = exc.problems[0]
         raise CalibrationError(Problem(
             f"{scene.unit_id} image {view.im_id}: {first.message}", where=first.where,
-            expected=f"|error| <= {lighting.tolerance_ev} EV (raise probe.spp for a less noisy probe, "
-                     f"or probe.tolerance_ev)", found=first.found)) from None
+            expected=f"|error| <= {lighting.tolerance_ev} EV (the probe's estimated error is far smaller, so "
+                     f"this is not its noise alone: raise probe.margin_sigma, or probe.tolerance_ev)",
+            found=first.found)) from None
     return scales, achieved, err_ev
 
 
 def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: Mapping[str, np.ndarray],
                    unit_lux: Mapping[str, float], check_lux: Mapping[str, float],
                    masks_visib: Sequence[np.ndarray], exposures: Mapping[str, Exposure | None],
-                   render_record: dict) -> Iterator[DevelopedImage]:
+                   render_record: dict, probe_record: dict | None = None,
+                   raw_images: Mapping[str, np.ndarray] | None = None) -> Iterator[DevelopedImage]:
     """Develop one view at every level of the plan (in ladder order), under every camera
     condition (in recipe order) within a level.
 
@@ -105,7 +108,9 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
     ``masks_visib``: bool (H, W) per annotated instance (for object metering and stats);
     ``exposures``: per condition name its fixed exposure, or None for auto exposure per
     image (:func:`condition_exposures`); ``render_record``: the renderer's settings for the
-    record (the view's seed is added). A condition's noise is drawn from the level's own
+    record (the view's seed is added); ``probe_record``: the probe's samples and estimated
+    error (the record's ``probe`` block); ``raw_images``: the undenoised group renders, mixed
+    alike into ``raw_radiance_nit``. A condition's noise is drawn from the level's own
     stream, whatever other conditions there are, so a condition's images are the same bytes
     in a run that develops it alone."""
     lighting = plan.lighting
@@ -125,6 +130,7 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
             target_lux, err_ev = None, None
         radiance = ph.mix_groups(images, scales)
         groups = {g: group_record(lights, roles.get(g), unit_lux[g], scales[g]) for g, lights in lights_of.items()}
+        raw = ph.mix_groups(raw_images, scales) if raw_images is not None else None
         for condition in plan.camera_conditions():
             fixed = exposures[condition.name]
             exposure = fixed if fixed is not None else auto_exposure(radiance, plan.exposure, union_mask)
@@ -138,8 +144,8 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
                         "vignetting": plan.sensor.vignetting},
                 tone=plan.sensor.tone, stats=stats, render=dict(render_record, seed=view.render_seed),
                 key_to_ambient_stops=lighting.key_to_ambient_stops if lighting else None,
-                projector_fraction=lighting.projector_fraction if lighting else None)
+                projector_fraction=lighting.projector_fraction if lighting else None, probe=probe_record)
             if plan.conditions:  # declared in the recipe (a recipe without `conditions` keeps its records)
                 record["condition"] = {"name": condition.name, "exposure_mode": condition.exposure_mode,
                                        "noise": condition.noise}
-            yield DevelopedImage(level, condition, radiance, cap, stats, record, err_ev)
+            yield DevelopedImage(level, condition, radiance, cap, stats, record, err_ev, raw)

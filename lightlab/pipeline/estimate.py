@@ -123,7 +123,9 @@ def _calibrate(plan: T.DatasetPlan, variant: str) -> tuple[float, int, dict]:
     t_lo, _ = _timed_view(small, scene, view, variant, spp_lo)
     t_hi, vi = _timed_view(small, scene, view, variant, spp_hi)
     px_small = view.width * view.height
-    per_sample_px_s = max(t_hi - t_lo, 0.0) / ((spp_hi - spp_lo) * px_small)
+    # the slope of two timings on a busy machine can come out ~0 or negative; a quarter of the
+    # higher run's mean cost per sample is a floor that keeps a huge plan from looking cheap
+    per_sample_px_s = max((t_hi - t_lo) / ((spp_hi - spp_lo) * px_small), 0.25 * t_hi / (spp_hi * px_small))
     fixed_s = max(t_lo - per_sample_px_s * spp_lo * px_small, 0.0)
     loose = dataclasses.replace(small, lighting=dataclasses.replace(small.lighting, tolerance_ev=10.0)) \
         if small.lighting else small

@@ -23,6 +23,7 @@ from lightlab.bop.gt_info import compute_gt_info, quantize_depth
 from lightlab.bop.writer import SceneWriter
 from lightlab.camera.develop import condition_exposures, develop_levels
 from lightlab.camera.exposure import Exposure
+from lightlab.lighting import photometry as ph
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
 from lightlab.rendering.scene import SceneRenderer
@@ -59,13 +60,23 @@ class ViewInputs:
     images: dict  # group -> (H, W, 3) float32 linear radiance at unit scale
     unit_lux: dict  # group -> calibration probe reading (lux at unit scale)
     check_lux: dict  # group -> independent verification reading
+    probe_record: dict | None = None  # the probe's samples and estimated error (scene_light "probe")
+    raw_images: dict | None = None  # group -> undenoised render, when ``images`` are denoised
+
+
+def level_fractions(lighting: T.LightingPlan, groups) -> dict[str, float]:
+    """Each group's fraction of a light level at the probe (the same at every level)."""
+    roles = dict(lighting.group_roles)
+    return ph.group_targets_lux(1.0, lighting.key_to_ambient_stops, lighting.projector_fraction,
+                                {g: roles[g] for g in groups})
 
 
 def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, renderer,
                        timings: dict | None = None) -> ViewInputs:
     """Ray-cast ground truth, render each light group once, probe each group (two
     independent readings per render: calibrate with one, verify with the other, so the
-    achieved level is measured, not echoed). ``timings`` accumulates seconds per stage."""
+    achieved level is measured, not echoed; sampled until their estimated Monte Carlo error
+    is well inside the tolerance). ``timings`` accumulates seconds per stage."""
     timings = timings if timings is not None else defaultdict(float)
     depth_scale = plan.output.depth_scale
     t = time.perf_counter()
@@ -75,15 +86,22 @@ def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec
                                                 plan.output.delta_mm)
     timings["ground_truth"] += time.perf_counter() - t
     t = time.perf_counter()
-    images = {g: renderer.render_group(view, g) for g in scene.light_groups}
+    raw = {g: renderer.render_group(view, g) for g in scene.light_groups}
     timings["render"] += time.perf_counter() - t
+    images = raw
+    if renderer.denoiser.active:
+        t = time.perf_counter()
+        images = renderer.denoise_groups(view, raw)  # linear HDR, per group, before mixing
+        timings["denoise"] += time.perf_counter() - t
     t = time.perf_counter()
     seed = probe_seed(view.render_seed, view.im_id)
-    readings = {g: renderer.probe_group_estimates(view, g, plan.probe, scene.probe_position_m, seed, 2)
-                for g in scene.light_groups}
+    lighting = plan.lighting
+    weights = None if lighting is None else level_fractions(lighting, scene.light_groups)
+    cal = renderer.calibrate_probe(view, weights, plan.probe, scene.probe_position_m, seed,
+                                   lighting.tolerance_ev if lighting is not None else plan.probe.tolerance_ev)
     timings["probe"] += time.perf_counter() - t
-    return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images,
-                      {g: r[0] for g, r in readings.items()}, {g: r[1] for g, r in readings.items()})
+    return ViewInputs(depth_png, int(n_clipped), infos, masks, masks_visib, images, cal.unit_lux, cal.check_lux,
+                      cal.record(), raw if images is not raw else None)
 
 
 @dataclass
@@ -107,7 +125,8 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
     plan, result, timings = out.plan, out.result, out.timings
     t = time.perf_counter()
     developed = develop_levels(plan, out.scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
-                               out.exposures, out.render_record)
+                               out.exposures, out.render_record, probe_record=vi.probe_record,
+                               raw_images=vi.raw_images if plan.output.write_exr else None)
     n_images = 0
     for image in developed:
         timings["camera"] += time.perf_counter() - t
@@ -124,7 +143,9 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
             view.im_id, view.K, view.R_w2c, t_w2c_mm, plan.output.depth_scale, gt_poses, vi.infos, vi.masks,
             vi.masks_visib, vi.depth_png, rgb_uint8=image.capture.rgb8,
             hdr_float32=image.radiance_nit.astype(np.float32) if plan.output.write_exr else None,
-            light_record=image.light_record)
+            light_record=image.light_record,
+            hdr_layers={"raw": image.raw_radiance_nit} if plan.output.write_exr and image.raw_radiance_nit is not None
+            else None)
         timings["write"] += time.perf_counter() - t
         result.n_images += 1
         n_images += 1
@@ -155,6 +176,8 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     render_record = {"variant": variant, "spp": plan.render.spp, "max_depth": plan.render.max_depth,
                      "integrator": plan.render.integrator, "rfilter": plan.render.rfilter,
                      "mitsuba": renderer.mitsuba_version}
+    if plan.render.denoise != "none":  # (absent when off: records stay as they were)
+        render_record["denoise"] = renderer.denoiser.record()
     out = UnitOutput(plan, scene, condition_exposures(plan), render_record, writers, result, timings, on_image)
 
     output_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lightlab-output")

@@ -400,6 +400,10 @@ class RenderConfig(_Strict):
     rfilter: Literal["box", "gaussian"] = Field(
         _RENDER.rfilter, description="box is bit-reproducible; gaussian splats across pixels with atomic adds whose "
         "order varies (last-bit differences between runs)")
+    denoise: Literal["none", "oidn"] = Field(
+        _RENDER.denoise, description="oidn: denoise each light group's render (Intel Open Image Denoise, linear HDR, "
+        "albedo + normal guided) before mixing and the camera; the raw render stays in hdr/ (layer raw) with "
+        "output.write_exr")
 
 
 class ProbeConfig(_Strict):
@@ -410,6 +414,16 @@ class ProbeConfig(_Strict):
         description="largest accepted |achieved - target| illuminance error in EV before a level is an error")
     hide_objects: bool = Field(_PROBE.hide_objects,
         description="measure with the objects hidden (their shadows and reflections excluded)")
+    margin_sigma: float = Field(_PROBE.margin_sigma, ge=1, le=10, description=(
+        "the probe samples until the estimated 1-sigma error of the achieved level is tolerance_ev / margin_sigma"))
+    spp_max: int = Field(_PROBE.spp_max, ge=16, le=1 << 24, description=(
+        "cap on probe samples per reading (doubling from spp); past it the render stops, naming the group"))
+
+    @model_validator(mode="after")
+    def _spp_max(self):
+        if self.spp_max < self.spp:
+            raise ValueError(f"spp_max ({self.spp_max}) must be >= spp ({self.spp})")
+        return self
 
 
 class OutputConfig(_Strict):
