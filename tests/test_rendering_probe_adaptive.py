@@ -137,3 +137,15 @@ def test_reflective_recipe_view_that_failed_now_passes_with_margin():
     for image in images:
         assert abs(image.error_ev) <= tol / 2, image.error_ev  # passes with margin
         assert image.light_record["probe"]["sigma_ev"] == pytest.approx(probe_rec["sigma_ev"], rel=1e-5)
+
+
+def test_recipe_probe_cap_below_spp_is_a_located_error(tmp_path):
+    from lightlab.errors import LightlabError
+    from lightlab.plan.build import plan_from_file
+    from tests.helpers_recipe import tiny_recipe, write_recipe
+
+    with pytest.raises(LightlabError) as exc:
+        plan_from_file(write_recipe(tmp_path, tiny_recipe(**{"probe.spp": 4096, "probe.spp_max": 1024})))
+    assert "spp_max" in str(exc.value)
+    plan = plan_from_file(write_recipe(tmp_path, tiny_recipe(**{"probe.margin_sigma": 4, "probe.spp_max": 65536})))
+    assert plan.probe.margin_sigma == 4 and plan.probe.spp_max == 65536
