@@ -2,10 +2,13 @@
 # nominal-light training split (train_L3 is used; regime (i)) and a paired five-level test
 # sweep (decade ladder) at 256x192.
 # Data that carry pose (issue 12): the camera is close (0.30-0.35 m, 40 deg) so that the mug
-# spans ~135 px and the plug ~70 px (bounding-sphere diameter; tools/study_data_stats.py), and
+# spans a median 141 px and the plug 71 px (5th percentile 64; bounding-sphere diameter,
+# tools/study_data_stats.py), and
 # the primary camera condition is a real camera's: auto exposure metered on the objects with
 # -1 EV bias (the glossy mug's highlights clipped otherwise) and sensor noise on. Many scenes
-# with few views each give many placements; spp 8 keeps the render within ~8 min on 2 cores.
+# with few views each give many placements. Measured render (2026-12-16, 3 360 images): 953 s
+# wall with --workers 1 on a loaded machine, 572 s of CPU (so ~5 min on 2 free cores).
+# Clipped mask_visib pixels (pooled, test): mug 0.6 %, plug 1.2 % at L1-L4, 2.9 / 3.4 % at L5.
 # The fixed-exposure stress condition: --set camera.exposure.mode=fixed (its own dataset).
 name: studyds
 seed: 23
