@@ -11,6 +11,9 @@ an image holds one instance of the object).
 
 from __future__ import annotations
 
+import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,20 +126,28 @@ def split_units(ds, split: str) -> dict:
     ks = []
     wcache: dict = {}
     present = set(ds.scene_ids(split))
+    # Per-scene files, read through the reader once per scene: its accessors build and stat
+    # paths on every call, which cost ~0.2 ms per target (11 s for 50 000 targets).
+    scene_files: dict[int, tuple] = {}
+    cameras: dict[int, dict] = {}
     for ti, tg in enumerate(targets):
         sc, im, obj, k = tg["scene_id"], tg["im_id"], tg["obj_id"], tg["inst_count"]
         if sc not in present:
             raise DatasetError("target scene missing from split", file=str(ds.root / layout.TEST_TARGETS_BOP19),
                                where=f"item {ti}", expected=f"a scene of {split}", found=str(sc))
-        gts = ds.scene_gt(split, sc).get(im)
+        if sc not in scene_files:
+            try:
+                gt_info = ds.scene_gt_info(split, sc)
+            except DatasetError:
+                gt_info = None
+            scene_files[sc] = (ds.scene_gt(split, sc), gt_info)
+        scene_gt, scene_gt_info = scene_files[sc]
+        gts = scene_gt.get(im)
         if gts is None:
             raise DatasetError("target image missing from scene_gt.json",
                                file=str(layout.path(ds.root, "scene_gt", split=split, scene_id=sc)),
                                where=f"target item {ti}", expected=f"im_id {im}", found="absent")
-        try:
-            infos = ds.scene_gt_info(split, sc).get(im)
-        except DatasetError:
-            infos = None
+        infos = scene_gt_info.get(im) if scene_gt_info is not None else None
         cand = [g for g, gt in enumerate(gts) if gt["obj_id"] == obj]
         if infos is not None:
             vis = [g for g in cand if float(infos[g].get("visib_fract", 1.0)) >= VISIB_MIN]
@@ -147,7 +158,9 @@ def split_units(ds, split: str) -> dict:
             raise DatasetError("target inst_count exceeds GT instances", file=str(ds.root / layout.TEST_TARGETS_BOP19),
                                where=f"item {ti}", expected=f"<= {len(cand)} instances of obj {obj}",
                                found=f"inst_count {k}")
-        cam = ds.scene_camera(split, sc)[im]
+        if sc not in cameras:
+            cameras[sc] = ds.scene_camera(split, sc)
+        cam = cameras[sc][im]
         w = _image_width(ds, split, sc, im, wcache)
         for g in cand:
             rows["scene_id"].append(sc); rows["im_id"].append(im); rows["obj_id"].append(obj)
@@ -163,30 +176,85 @@ def split_units(ds, split: str) -> dict:
     return out
 
 
-def pair_errors(models: dict[int, ModelData], obj_id: np.ndarray, R_e, t_e, R_g, t_g, K, width) -> dict[str, np.ndarray]:
-    """All error types for aligned (estimate, GT) pairs; batched per object."""
+def pair_errors(models: dict[int, ModelData], obj_id: np.ndarray, R_e, t_e, R_g, t_g, K, width,
+                timings_s: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+    """All error types for aligned (estimate, GT) pairs; batched per object.
+
+    For an object without symmetries (the identity alone), ADD and MSSD come from one pass over
+    the same 3D point errors, and Prj and MSPD from one projection of both poses (same values).
+    ADD-S's KD-tree queries (which release the GIL) run in a background thread while this
+    thread computes the numpy metrics, which use one core, so that two cores stay busy.
+
+    ``timings_s``, when given, accumulates the seconds spent per metric (``add``, ``adds``,
+    ``prj``, ``mssd``, ``mspd``, ``re_te``); a fused pass counts under ``add`` / ``prj``. The
+    metrics then run one after another (no background thread), so that each is timed alone."""
     n = len(obj_id)
     out = {name: np.empty(n) for name in ("add", "adds", "ad", "prj", "mssd", "mspd", "re", "te")}
+    clock = StageClock(timings_s)
+    adds_jobs = []
+    with ThreadPoolExecutor(max_workers=1) as background:
+        for obj in np.unique(obj_id):
+            sel = np.flatnonzero(obj_id == obj)
+            md = models[int(obj)]
+            a = (R_e[sel], t_e[sel], R_g[sel], t_g[sel])
+            if timings_s is None:
+                adds_jobs.append((sel, background.submit(M.adds_mm, *a, md.pts_mm, md.tree)))
+            else:
+                with clock("adds"):
+                    out["adds"][sel] = M.adds_mm(*a, md.pts_mm, md.tree)
+            if len(md.S_R) == 1:
+                with clock("add"):
+                    out["add"][sel], out["mssd"][sel] = M.add_mssd_nosym_mm(*a, md.pts_mm)
+                with clock("prj"):
+                    prj, mspd = M.prj_mspd_nosym_px(*a, md.pts_mm, K[sel])
+                    out["prj"][sel], out["mspd"][sel] = prj, M.mspd_normalised(mspd, width[sel])
+            else:
+                with clock("add"):
+                    out["add"][sel] = M.add_mm(*a, md.pts_mm)
+                with clock("prj"):
+                    out["prj"][sel] = M.prj_px(*a, md.pts_mm, K[sel])
+                with clock("mssd"):
+                    out["mssd"][sel] = M.mssd_mm(*a, md.hull_mm, md.S_R, md.S_t, pts_are_hull=True)
+                with clock("mspd"):
+                    out["mspd"][sel] = M.mspd_normalised(M.mspd_px(*a, md.pts_mm, K[sel], md.S_R, md.S_t),
+                                                         width[sel])
+        for sel, job in adds_jobs:
+            out["adds"][sel] = job.result()
     for obj in np.unique(obj_id):
         sel = np.flatnonzero(obj_id == obj)
-        md = models[int(obj)]
-        a = (R_e[sel], t_e[sel], R_g[sel], t_g[sel])
-        out["add"][sel] = M.add_mm(*a, md.pts_mm)
-        out["adds"][sel] = M.adds_mm(*a, md.pts_mm, md.tree)
-        out["ad"][sel] = out["adds"][sel] if md.symmetric else out["add"][sel]
-        out["prj"][sel] = M.prj_px(*a, md.pts_mm, K[sel])
-        out["mssd"][sel] = M.mssd_mm(*a, md.hull_mm, md.S_R, md.S_t, pts_are_hull=True)
-        out["mspd"][sel] = M.mspd_normalised(M.mspd_px(*a, md.pts_mm, K[sel], md.S_R, md.S_t), width[sel])
-    out["re"] = M.re_deg(R_e, R_g)
-    out["te"] = M.te_mm(t_e, t_g)
-    out["rete"] = np.maximum(out["re"] / 5.0, out["te"] / 50.0)
+        out["ad"][sel] = out["adds"][sel] if models[int(obj)].symmetric else out["add"][sel]
+    with clock("re_te"):
+        out["re"] = M.re_deg(R_e, R_g)
+        out["te"] = M.te_mm(t_e, t_g)
+        out["rete"] = np.maximum(out["re"] / 5.0, out["te"] / 50.0)
     return out
 
 
-def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None) -> SplitErrors:
-    """Match one results file (:class:`~lightlab.bop.results.Results`) against ``split`` and
-    return the per-unit errors."""
-    units = units if units is not None else split_units(ds, split)
+class StageClock:
+    """``with clock(name):`` adds the block's wall time (s) to ``timings_s[name]``; a no-op
+    when ``timings_s`` is None."""
+
+    def __init__(self, timings_s: dict[str, float] | None):
+        self.timings_s = timings_s
+
+    @contextmanager
+    def __call__(self, name: str):
+        if self.timings_s is None:
+            yield
+            return
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings_s[name] = self.timings_s.get(name, 0.0) + time.perf_counter() - t0
+
+
+def candidate_pairs(units: dict, results) -> tuple[dict, dict, np.ndarray, np.ndarray]:
+    """The (estimate, GT unit) pairs whose errors matching needs: per target (scene, im, obj),
+    the top-k estimates by score (k = its number of units) against each of its units.
+
+    Returns ``tkey`` (target -> unit indices), ``kept`` (target -> kept estimate indices, by
+    decreasing score), and the aligned pair arrays ``pair_e``, ``pair_u`` (P,)."""
     U = len(units["obj_id"])
     # Group units by target: key (scene, im, obj) -> list of unit indices.
     tkey = {}
@@ -198,7 +266,7 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
         key = (int(results.scene_id[i]), int(results.im_id[i]), int(results.obj_id[i]))
         if key in tkey:
             est_groups.setdefault(key, []).append(i)
-    pair_e, pair_u, group_of_pair = [], [], []
+    pair_e, pair_u = [], []
     kept: dict[tuple, np.ndarray] = {}
     for key, idx in est_groups.items():
         idx = np.asarray(idx)
@@ -210,6 +278,15 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
                 pair_e.append(e); pair_u.append(u)
     pair_e = np.asarray(pair_e, dtype=np.int64)
     pair_u = np.asarray(pair_u, dtype=np.int64)
+    return tkey, kept, pair_e, pair_u
+
+
+def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None) -> SplitErrors:
+    """Match one results file (:class:`~lightlab.bop.results.Results`) against ``split`` and
+    return the per-unit errors."""
+    units = units if units is not None else split_units(ds, split)
+    U = len(units["obj_id"])
+    tkey, kept, pair_e, pair_u = candidate_pairs(units, results)
     errs = {name: np.full(U, np.inf) for name in ERROR_TYPES}
     errs["re"] = np.full(U, np.inf)
     errs["te"] = np.full(U, np.inf)

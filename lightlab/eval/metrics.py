@@ -66,11 +66,19 @@ def add_mm(R_e, t_e, R_g, t_g, pts_mm) -> np.ndarray:
 
 
 class ModelTree:
-    """KD-tree over a model's points (mm), reused for every ADD-S query of that model."""
+    """KD-tree over a model's points (mm), built once per object and reused for every ADD-S
+    query of that model.
+
+    Leaves of 32 points split at the mid-point (``balanced_tree=False``) rather than scipy's
+    median-split leaves of 16: on the evaluator benchmark's models (1.5k-2.6k vertices, queries
+    a few mm off the surface) queries took 0.44-0.56 us per point instead of 0.47-0.81 us,
+    single-threaded. The tree's shape never changes a nearest distance."""
+
+    LEAFSIZE = 32
 
     def __init__(self, pts_mm: np.ndarray):
         self.pts_mm = np.asarray(pts_mm, dtype=np.float64)
-        self.tree = cKDTree(self.pts_mm)
+        self.tree = cKDTree(self.pts_mm, leafsize=self.LEAFSIZE, balanced_tree=False)
 
 
 def adds_mm(R_e, t_e, R_g, t_g, pts_mm, tree: ModelTree | None = None) -> np.ndarray:
@@ -196,33 +204,107 @@ def _pair_max_sq(kind: str, R_e, t_e, RS, tS, K, pts) -> np.ndarray:
     return out
 
 
-def _sym_min_max(kind: str, R_e, t_e, R_g, t_g, K, pts, S_R, S_t, n_sub: int = 64) -> np.ndarray:
+#: Squared lower bounds are deflated by this relative amount before pruning: the bounds are
+#: computed as R (S_R x + S_t) + t while the exact values use (R S_R) x + (R S_t + t), and the
+#: two roundings differ by ~1e-15 relative, so an undeflated bound could prune the minimiser.
+_LB_DEFLATE = 1.0 - 1e-9
+
+
+def _sym_images(pts: np.ndarray, S_R: np.ndarray, S_t: np.ndarray) -> np.ndarray:
+    """Symmetric images S_R x + S_t of model points in the model frame: (S, n, 3) mm."""
+    return np.matmul(pts, np.swapaxes(S_R, 1, 2)) + S_t[:, None, :]
+
+
+def _est_side(kind: str, R_e, t_e, K, sub) -> np.ndarray:
+    """Estimate-posed points R^ x + t^ (B, n, 3) mm, or their projections (B, n, 2) px for "2d"."""
+    E = transform_pts(sub, R_e, t_e)
+    return project(E, K) if kind == "2d" else E
+
+
+def _bounds_all_sym(kind: str, R_e, t_e, R_g, t_g, K, sub, S_R, S_t) -> np.ndarray:
+    """Squared point error maximised over the subset ``sub`` for every (estimate, symmetry):
+    (B, S), a lower bound of the squared MSSD / MSPD term of each symmetry.
+
+    The estimate side is computed once per estimate (not once per symmetry) and the GT side as
+    one transform of the precomputed symmetric images, which halves the work for MSPD."""
+    B, S, n = len(R_e), len(S_R), len(sub)
+    Y = _sym_images(sub, S_R, S_t).reshape(S * n, 3)
+    out = np.empty((B, S))
+    for sl in _chunks(B, S * n * (2 if kind == "2d" else 1)):
+        E = _est_side(kind, R_e[sl], t_e[sl], K[sl], sub)                  # (C, n, k)
+        G = transform_pts(Y, R_g[sl], t_g[sl])                           # (C, S n, 3)
+        if kind == "2d":
+            G = project(G, K[sl])
+        d = G.reshape(len(E), S, n, -1) - E[:, None]
+        out[sl] = (d * d).sum(axis=3).max(axis=2)
+    return out
+
+
+def _bounds_pairs(kind: str, R_e, t_e, R_g, t_g, K, Y, E, b, s) -> np.ndarray:
+    """As :func:`_bounds_all_sym` for sparse (estimate ``b``, symmetry ``s``) pairs (P,), with the
+    symmetric images ``Y`` (S, n, 3) and estimate side ``E`` (B, n, k) precomputed: (P,)."""
+    out = np.empty(len(b))
+    n = Y.shape[1]
+    for sl in _chunks(len(b), n * (2 if kind == "2d" else 1)):
+        bb, ss = b[sl], s[sl]
+        G = np.matmul(Y[ss], np.swapaxes(R_g[bb], 1, 2)) + t_g[bb][:, None, :]  # (P, n, 3)
+        if kind == "2d":
+            G = project(G, K[bb])
+        d = G - E[bb]
+        out[sl] = (d * d).sum(axis=2).max(axis=1)
+    return out
+
+
+def _subset(pts: np.ndarray, n: int) -> np.ndarray:
+    """``n`` points evenly spaced through the model's point order."""
+    return pts[np.linspace(0, len(pts) - 1, n).round().astype(np.int64)]
+
+
+def _sym_min_max(kind: str, R_e, t_e, R_g, t_g, K, pts, S_R, S_t, n_sub: int = 64,
+                 n_coarse: int = 8) -> np.ndarray:
     """min over symmetries of max over points of the point error (MSSD "3d" / MSPD "2d").
 
-    Exact branch and bound: the max over an evenly spaced subset of ``n_sub`` points is a
-    lower bound for every symmetry; symmetries are then evaluated on all points in
-    increasing bound order, per estimate, until every remaining bound is >= the best value
-    found. Equal to brute force, but most of the 315 continuous-symmetry steps are never
-    evaluated on the full model."""
+    Exact branch and bound. The max over any subset of the points is a lower bound for each
+    symmetry. Bounds are tightened in stages, each only where it can still matter:
+
+    1. an ``n_coarse``-point bound for every (estimate, symmetry);
+    2. the symmetry of lowest coarse bound is evaluated on all points: an upper bound ``best``;
+    3. an ``n_sub``-point bound only for the symmetries whose coarse bound is below ``best``;
+    4. symmetries are evaluated on all points in increasing bound order, per estimate, until
+       every remaining bound is >= the best value found.
+
+    Equal to brute force (every exact value is computed as :func:`_pair_max_sq` does); most of
+    the 315 continuous-symmetry steps get only the coarse bound."""
     B, S = len(R_e), len(S_R)
     RS_all = lambda idx, s: R_g[idx] @ S_R[s]  # noqa: E731
     tS_all = lambda idx, s: (R_g[idx] @ S_t[s][:, :, None])[:, :, 0] + t_g[idx]  # noqa: E731
     if S == 1 or len(pts) <= 2 * n_sub:
-        sub = pts
-    else:
-        sub = pts[np.linspace(0, len(pts) - 1, n_sub).round().astype(np.int64)]
-    # Lower bounds (B, S), chunked over estimates.
-    lb = np.empty((B, S))
-    step = max(1, _CHUNK_ELEMS // max(1, S * len(sub)))
-    for s0 in range(0, B, step):
-        idx = np.arange(s0, min(B, s0 + step))
-        ii = np.repeat(idx, S)
-        ss = np.tile(np.arange(S), len(idx))
-        lb[idx] = _pair_max_sq(kind, R_e[ii], t_e[ii], RS_all(ii, ss), tS_all(ii, ss), K[ii], sub).reshape(len(idx), S)
-    if sub is pts:
-        return np.sqrt(lb.min(axis=1))
-    best = np.full(B, np.inf)
+        # Every symmetry on every point: nothing to bound.
+        out = np.empty(B)
+        step = max(1, _CHUNK_ELEMS // max(1, S * len(pts)))
+        for s0 in range(0, B, step):
+            idx = np.arange(s0, min(B, s0 + step))
+            ii = np.repeat(idx, S)
+            ss = np.tile(np.arange(S), len(idx))
+            val = _pair_max_sq(kind, R_e[ii], t_e[ii], RS_all(ii, ss), tS_all(ii, ss), K[ii], pts)
+            out[idx] = val.reshape(len(idx), S).min(axis=1)
+        return np.sqrt(out)
+
+    def exact(idx, s):
+        return _pair_max_sq(kind, R_e[idx], t_e[idx], RS_all(idx, s), tS_all(idx, s), K[idx], pts)
+
     rows = np.arange(B)
+    lb = _bounds_all_sym(kind, R_e, t_e, R_g, t_g, K, _subset(pts, n_coarse), S_R, S_t) * _LB_DEFLATE
+    s0 = lb.argmin(axis=1)
+    best = exact(rows, s0)
+    lb[rows, s0] = np.inf
+    b, s = np.nonzero(lb < best[:, None])
+    if b.size:
+        sub = _subset(pts, n_sub)
+        Y = _sym_images(sub, S_R, S_t)
+        E = _est_side(kind, R_e, t_e, K, sub)
+        fine = _bounds_pairs(kind, R_e, t_e, R_g, t_g, K, Y, E, b, s) * _LB_DEFLATE
+        lb[b, s] = np.maximum(lb[b, s], fine)
     while True:
         s_next = lb.argmin(axis=1)
         bound = lb[rows, s_next]
@@ -230,8 +312,7 @@ def _sym_min_max(kind: str, R_e, t_e, R_g, t_g, K, pts, S_R, S_t, n_sub: int = 6
         if idx.size == 0:
             break
         s = s_next[idx]
-        val = _pair_max_sq(kind, R_e[idx], t_e[idx], RS_all(idx, s), tS_all(idx, s), K[idx], pts)
-        best[idx] = np.minimum(best[idx], val)
+        best[idx] = np.minimum(best[idx], exact(idx, s))
         lb[idx, s] = np.inf
     return np.sqrt(best)
 
@@ -261,6 +342,40 @@ def mspd_px(R_e, t_e, R_g, t_g, pts_mm, K, S_R, S_t) -> np.ndarray:
     S_R = np.asarray(S_R, float).reshape(-1, 3, 3)
     S_t = np.asarray(S_t, float).reshape(-1, 3)
     return _sym_min_max("2d", R_e, t_e, R_g, t_g, K, pts, S_R, S_t)
+
+
+def add_mssd_nosym_mm(R_e, t_e, R_g, t_g, pts_mm) -> tuple[np.ndarray, np.ndarray]:
+    """ADD and MSSD (mm) of an object without symmetries (the identity alone), from one pass:
+    both reduce the same point errors d_i = (R^ - R) x_i + (t^ - t), ADD by the mean of
+    ||d_i|| and MSSD by the max. Same values as :func:`add_mm` and :func:`mssd_mm` (the max
+    over all points equals the max over the hull vertices, up to rounding in the last bit)."""
+    R_e, t_e = _as_batch(R_e, t_e)
+    R_g, t_g = _as_batch(R_g, t_g)
+    pts = np.asarray(pts_mm, dtype=np.float64)
+    add, mssd = np.empty(len(R_e)), np.empty(len(R_e))
+    for sl in _chunks(len(R_e), len(pts)):
+        d = transform_pts(pts, R_e[sl] - R_g[sl], t_e[sl] - t_g[sl])
+        sq = (d * d).sum(axis=2)
+        add[sl] = np.sqrt(sq).mean(axis=1)
+        mssd[sl] = np.sqrt(sq.max(axis=1))
+    return add, mssd
+
+
+def prj_mspd_nosym_px(R_e, t_e, R_g, t_g, pts_mm, K) -> tuple[np.ndarray, np.ndarray]:
+    """Prj and MSPD (px, MSPD not yet scaled by 640 / width) of an object without symmetries,
+    from one projection of both poses: the mean and the max of the same 2D point errors. Same
+    values as :func:`prj_px` and :func:`mspd_px`."""
+    R_e, t_e = _as_batch(R_e, t_e)
+    R_g, t_g = _as_batch(R_g, t_g)
+    pts = np.asarray(pts_mm, dtype=np.float64)
+    K = _K_batch(K, len(R_e))
+    prj, mspd = np.empty(len(R_e)), np.empty(len(R_e))
+    for sl in _chunks(len(R_e), 2 * len(pts)):
+        d = project(transform_pts(pts, R_e[sl], t_e[sl]), K[sl]) - project(transform_pts(pts, R_g[sl], t_g[sl]), K[sl])
+        sq = (d * d).sum(axis=2)
+        prj[sl] = np.sqrt(sq).mean(axis=1)
+        mspd[sl] = np.sqrt(sq.max(axis=1))
+    return prj, mspd
 
 
 def mspd_normalised(mspd: np.ndarray, image_width_px) -> np.ndarray:
