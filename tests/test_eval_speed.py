@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from lightlab.eval import api
 from lightlab.eval import metrics as M
+from lightlab.eval import stats as S
 from lightlab.eval.matching import ModelData, pair_errors
 from lightlab.testing import reference_metrics as REF
 from lightlab.testing.eval_data import make_mesh
@@ -133,3 +135,21 @@ def test_background_adds_gives_the_same_errors_as_the_timed_sequential_path():
     sequential = pair_errors(models, obj, R_e, t_e, R_g, t_g, Kb, width, timings_s={})
     for name in overlapped:
         assert np.array_equal(overlapped[name], sequential[name]), name
+
+
+def _weighted_median_reps_gather(values, unit_w):
+    """The pre-issue-15 bootstrap median: gather the unit weights, then a running sum over (B, U)."""
+    order = np.argsort(values, kind="stable")
+    v = values[order]
+    cw = np.cumsum(unit_w[:, order].astype(np.float64), axis=1)
+    return v[np.argmax(cw >= cw[:, -1:] / 2.0, axis=1)]
+
+
+@pytest.mark.parametrize("n_units, n_clusters", [(1, 1), (40, 3), (3000, 20)])
+def test_bootstrap_median_by_matrix_product_equals_the_running_sum(n_units, n_clusters):
+    rng = np.random.default_rng(n_units)
+    cid = rng.integers(0, n_clusters, n_units)
+    W = S.bootstrap_weights(n_clusters, 500, rng)
+    for vals in (rng.normal(size=n_units), np.round(rng.normal(size=n_units), 1),
+                 np.where(rng.random(n_units) < 0.3, np.inf, rng.random(n_units))):
+        assert np.array_equal(api._weighted_median_reps(vals, cid, W), _weighted_median_reps_gather(vals, W[:, cid]))

@@ -178,18 +178,27 @@ def level_covariates(ds: BopDataset, split: str) -> dict:
 
 
 # ---------------------------------------------------------------------------- evaluate
-def _weighted_median_reps(values: np.ndarray, unit_w: np.ndarray) -> np.ndarray:
-    """Lower weighted median per replicate: values (U,), unit weights (B, U) -> (B,)."""
+def _weighted_median_reps(values: np.ndarray, cluster_idx: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Lower weighted median per replicate: values (U,), each unit weighted by its cluster's
+    draw count ``weights`` (B, C) -> (B,).
+
+    The cumulative weight at the k-th smallest value is sum_c W[b, c] n_c(k), with n_c(k) the
+    units of cluster c among the first k: one matrix product with the (C, U) running counts
+    instead of a gather and a cumulative sum over (B, U). Integer-valued sums below 2^53 are
+    exact in float64, so this picks the same element as the running sum of unit weights."""
     order = np.argsort(values, kind="stable")
     v = values[order]
-    out = np.empty(unit_w.shape[0])
+    C = weights.shape[1]
+    running = np.zeros((C, len(v)))
+    running[cluster_idx[order], np.arange(len(v))] = 1.0
+    np.cumsum(running, axis=1, out=running)
+    W = weights.astype(np.float64)
+    out = np.empty(W.shape[0])
     step = max(1, 4_000_000 // max(1, len(v)))
-    for s in range(0, unit_w.shape[0], step):
-        w = unit_w[s:s + step][:, order].astype(np.float64)
-        cw = np.cumsum(w, axis=1)
+    for s in range(0, W.shape[0], step):
+        cw = W[s:s + step] @ running                       # (b, U) cumulative weights
         half = cw[:, -1:] / 2.0
-        idx = np.argmax(cw >= half, axis=1)
-        out[s:s + step] = v[idx]
+        out[s:s + step] = v[np.argmax(cw >= half, axis=1)]
     return out
 
 
@@ -301,7 +310,6 @@ def bootstrap_metrics(scores: Scores, metric_names: list[str], n_boot: int, boot
     scene_labels, cidx = S.cluster_index(scores.ref_units["scene_id"])
     rng = np.random.default_rng(boot_seed)
     W = S.bootstrap_weights(len(scene_labels), n_boot, rng)
-    unit_W = W[:, cidx]
     point, reps = {}, {}
     for m, per in scores.values.items():
         for sp, vals in per.items():
@@ -309,7 +317,7 @@ def bootstrap_metrics(scores: Scores, metric_names: list[str], n_boot: int, boot
                 v = vals[name]
                 if METRICS[name].kind == "median":
                     point[(m, sp, name)] = float(np.median(v))
-                    reps[(m, sp, name)] = _weighted_median_reps(v, unit_W)
+                    reps[(m, sp, name)] = _weighted_median_reps(v, cidx, W)
                 else:
                     point[(m, sp, name)] = float(np.mean(v))
                     reps[(m, sp, name)] = S.bootstrap_means(v, cidx, W)[:, 0]
