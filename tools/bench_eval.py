@@ -1,60 +1,92 @@
 #!/usr/bin/env python
-"""Benchmark the evaluator: 50 000 estimates over 5 levels, and per-estimate metric costs.
+"""Benchmark the evaluator: 50 000 estimates over 5 levels, before and after issue 15's speed work.
 
 Builds a synthetic dataset in a temp folder (3 objects of ~1.5-2.6k vertices: a box, a
-cylinder with a continuous symmetry, an ellipsoid), writes perturbed results from GT,
-then times :func:`lightlab.eval.api.evaluate` and each metric on its own.
+cylinder with a continuous symmetry, an ellipsoid), writes perturbed results from GT
+(5 % dropped), then, in one run:
 
-    python tools/bench_eval.py [--estimates 50000] [--levels 5] [--n-boot 2000]
+1. times each metric (ADD, ADD-S, Prj, MSSD, MSPD, re/te) over every (estimate, GT) pair
+   the evaluator scores, with the pre-issue-15 code (:mod:`lightlab.testing.reference_metrics`)
+   and the current code, checks that both give the same errors, and prints the table;
+2. times the whole :func:`lightlab.eval.api.evaluate` (matching, bootstrap, report) with
+   each metric code (``--no-before`` skips the old one). Only the per-pair metric code
+   (``pair_errors``) is swapped: the rest of ``evaluate`` is today's in both runs, so this
+   ratio leaves out the faster ``split_units``.
+
+Timings on a shared machine are pessimistic: compare the two columns of one run.
+
+    python tools/bench_eval.py [--estimates 50000] [--levels 5] [--n-boot 2000] [--no-before]
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-import sys
-from pathlib import Path as _P
-
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-sys.path.insert(0, str(_P(__file__).resolve().parents[1]))  # run from a checkout without install
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
 
 from lightlab.bop.reader import BopDataset
-from lightlab.eval import metrics as M
+from lightlab.bop.results import read_results_csv
+from lightlab.eval import matching
 from lightlab.eval.api import evaluate
 from lightlab.eval.gt_results import results_from_gt
-from lightlab.eval.matching import ModelData
+from lightlab.eval.matching import ModelData, candidate_pairs, pair_errors, split_units
 from lightlab.eval.report import plot_curves, plot_per_object
 from lightlab.testing.eval_data import DEFAULT_LEVELS, write_synthetic_dataset
+from lightlab.testing.reference_metrics import pair_errors_reference
 
 
-def per_metric_costs(models: dict[int, ModelData], n: int, rng: np.random.Generator) -> None:
-    K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
-    for obj, md in models.items():
-        R_g = Rotation.from_rotvec(rng.normal(size=(n, 3))).as_matrix()
-        R_e = Rotation.from_rotvec(rng.normal(size=(n, 3)) * 0.05).as_matrix() @ R_g
-        t_g = np.tile([0.0, 0.0, 800.0], (n, 1))
-        t_e = t_g + rng.normal(size=(n, 3)) * 5
-        Kb = np.broadcast_to(K, (n, 3, 3))
-        fns = {
-            "add": lambda: M.add_mm(R_e, t_e, R_g, t_g, md.pts_mm),
-            "adds": lambda: M.adds_mm(R_e, t_e, R_g, t_g, md.pts_mm, md.tree),
-            "prj": lambda: M.prj_px(R_e, t_e, R_g, t_g, md.pts_mm, Kb),
-            "re+te": lambda: (M.re_deg(R_e, R_g), M.te_mm(t_e, t_g)),
-            "mssd": lambda: M.mssd_mm(R_e, t_e, R_g, t_g, md.hull_mm, md.S_R, md.S_t, pts_are_hull=True),
-            "mspd": lambda: M.mspd_px(R_e, t_e, R_g, t_g, md.pts_mm, Kb, md.S_R, md.S_t),
-        }
-        cells = []
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            cells.append(f"{name} {1e6 * (time.perf_counter() - t0) / n:.1f}")
-        print(f"obj {obj}: {len(md.pts_mm)} pts, {len(md.hull_mm)} hull pts, {len(md.S_R)} symmetries; "
-              f"us/estimate: " + ", ".join(cells))
+METRIC_ROWS = (("add", "ADD"), ("adds", "ADD-S"), ("prj", "Prj"), ("mssd", "MSSD"), ("mspd", "MSPD"),
+               ("re_te", "re, te"))
+
+
+def benchmark_pairs(ds: BopDataset, files: list[Path], splits: list[str]) -> dict[str, np.ndarray]:
+    """Every (estimate, GT) pair that :func:`lightlab.eval.api.evaluate` scores, over all levels:
+    the arguments of :func:`lightlab.eval.matching.pair_errors`."""
+    cols = {k: [] for k in ("obj_id", "R_e", "t_e", "R_g", "t_g", "K", "width")}
+    for f, sp in zip(files, splits):
+        res = read_results_csv(f, name=f.name, dataset=ds, split=sp)
+        units = split_units(ds, sp)
+        _, _, pe, pu = candidate_pairs(units, res)
+        for k, v in (("obj_id", units["obj_id"][pu]), ("R_e", res.R[pe]), ("t_e", res.t_mm[pe]),
+                     ("R_g", units["R"][pu]), ("t_g", units["t"][pu]), ("K", units["K"][pu]),
+                     ("width", units["width"][pu])):
+            cols[k].append(v)
+    return {k: np.concatenate(v) for k, v in cols.items()}
+
+
+def per_metric_table(models: dict[int, ModelData], pairs: dict[str, np.ndarray]) -> tuple[float, float]:
+    """Time every metric over all pairs with the pre-issue-15 code and the current code (in this
+    order, in one run), check that they agree, and print the table. Returns the totals (s)."""
+    args = (models, pairs["obj_id"], pairs["R_e"], pairs["t_e"], pairs["R_g"], pairs["t_g"], pairs["K"],
+            pairs["width"])
+    before, after = {}, {}
+    old = pair_errors_reference(*args, timings_s=before)
+    new = pair_errors(*args, timings_s=after)
+    worst = 0.0
+    for name in ("add", "adds", "ad", "prj", "mssd", "mspd", "re", "te"):
+        if not np.array_equal(np.isfinite(old[name]), np.isfinite(new[name])):
+            raise SystemExit(f"{name}: the new path disagrees with the reference on which errors are finite")
+        fin = np.isfinite(old[name])
+        worst = max(worst, float(np.abs(old[name][fin] - new[name][fin]).max(initial=0.0)))
+    n = len(pairs["obj_id"])
+    print(f"\nper metric over all {n} (estimate, GT) pairs of every level "
+          f"(objects: {', '.join(f'{o}: {len(md.pts_mm)} pts, {len(md.S_R)} sym' for o, md in models.items())})")
+    print("| metric | before (s) | after (s) | before / after | after, us per estimate |")
+    print("|---|---:|---:|---:|---:|")
+    for key, label in METRIC_ROWS:
+        b, a = before.get(key, 0.0), after.get(key, 0.0)
+        print(f"| {label} | {b:.1f} | {a:.1f} | {b / a if a > 0 else float('nan'):.1f} | {1e6 * a / n:.0f} |")
+    tb, ta = sum(before.values()), sum(after.values())
+    print(f"| **all** | {tb:.1f} | {ta:.1f} | {tb / ta:.1f} | {1e6 * ta / n:.0f} |")
+    print("(after: ADD and Prj include MSSD and MSPD of the objects without symmetries, which come from "
+          f"the same point errors; largest |before - after| over every error: {worst:.2e} mm or px)")
+    return tb, ta
 
 
 def main(argv=None) -> int:
@@ -62,7 +94,8 @@ def main(argv=None) -> int:
     p.add_argument("--estimates", type=int, default=50_000)
     p.add_argument("--levels", type=int, default=5)
     p.add_argument("--n-boot", type=int, default=2000)
-    p.add_argument("--per-metric-n", type=int, default=500)
+    p.add_argument("--no-before", action="store_true",
+                   help="skip the full evaluate() with the pre-issue-15 metric code (saves its minutes)")
     a = p.parse_args(argv)
     rng = np.random.default_rng(0)
     levels = DEFAULT_LEVELS[: a.levels]
@@ -81,14 +114,25 @@ def main(argv=None) -> int:
         print(f"setup: {time.perf_counter() - t0:.1f} s ({n_rows} estimates, {len(levels)} levels, "
               f"{n_scenes} scenes x {n_images} images x 3 objects per level)")
         models = {o: ModelData.from_dataset(ds, o, i) for o, i in ds.models_info().items()}
-        per_metric_costs(models, a.per_metric_n, rng)
+        pairs = benchmark_pairs(ds, files, [f"test_{name}" for name, _ in levels])
+        per_metric_table(models, pairs)
+        totals = {}
+        runs = [("after", pair_errors)] if a.no_before else [("before", pair_errors_reference), ("after", pair_errors)]
+        for label, fn in runs:
+            matching.pair_errors = fn  # evaluate_split looks the name up at call time
+            try:
+                t0 = time.perf_counter()
+                rep = evaluate(root, [str(f) for f in files], tmp / f"report-{label}", n_boot=a.n_boot, plots=False)
+                totals[label] = time.perf_counter() - t0
+            finally:
+                matching.pair_errors = pair_errors
+            print(f"evaluate {label} (n_boot={a.n_boot}, no plots): {totals[label]:.1f} s = "
+                  f"{1e3 * totals[label] / n_rows:.2f} ms/estimate")
+        if "before" in totals:
+            print(f"evaluate before / after: {totals['before'] / totals['after']:.2f}")
         t0 = time.perf_counter()
-        rep = evaluate(root, [str(f) for f in files], tmp / "report", n_boot=a.n_boot, plots=False)
-        dt = time.perf_counter() - t0
-        print(f"evaluate (n_boot={a.n_boot}, no plots): {dt:.1f} s = {1e3 * dt / n_rows:.2f} ms/estimate")
-        t0 = time.perf_counter()
-        plot_curves(rep, tmp / "report")
-        plot_per_object(rep, tmp / "report")
+        plot_curves(rep, tmp / "report-after")
+        plot_per_object(rep, tmp / "report-after")
         print(f"plots: {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -72,7 +72,7 @@ class ModelTree:
     Leaves of 32 points split at the mid-point (``balanced_tree=False``) rather than scipy's
     median-split leaves of 16: on the evaluator benchmark's models (1.5k-2.6k vertices, queries
     a few mm off the surface) queries took 0.44-0.56 us per point instead of 0.47-0.81 us,
-    single-threaded. The tree's shape never changes a nearest distance."""
+    single-threaded, best of 5 on the shared 2-core machine. The tree's shape never changes a nearest distance."""
 
     LEAFSIZE = 32
 
@@ -206,7 +206,8 @@ def _pair_max_sq(kind: str, R_e, t_e, RS, tS, K, pts) -> np.ndarray:
 
 #: Squared lower bounds are deflated by this relative amount before pruning: the bounds are
 #: computed as R (S_R x + S_t) + t while the exact values use (R S_R) x + (R S_t + t), and the
-#: two roundings differ by ~1e-15 relative, so an undeflated bound could prune the minimiser.
+#: two roundings differ by ~1e-15 relative, so an undeflated bound could exceed the exact value
+#: of the minimising symmetry and prune it. 1e-9 is far above that rounding and costs nothing.
 _LB_DEFLATE = 1.0 - 1e-9
 
 
