@@ -19,12 +19,13 @@
 #   fails, 135 deg); RGB 300 selector + 300 joint steps: selector top-1 21 % on test (chance
 #   3 %), but the detector is not trained yet (median te 103 mm), ADD(-S)-0.1d 0 %. Neither
 #   reaches issue 12's targets within 90 CPU minutes; see the report of the models session.
-# Metric choice (fixed before any attention variant was run): a baseline-only pilot at these
-# settings (rgb 600 / rgbd 600 steps, seed 0) gave ADD-0.1d <= 0.4 % at every level for both
-# families (rotation is not learned at ~1 % of the papers' training), so a comparison on
-# ADD-0.1d could only ever read 0 vs 0. The primary metric is therefore the area under the
-# ADD accuracy curve up to 10 cm (the continuous form of ADD that PVN3D reports; pilot
-# baselines at L3: rgb 9 %, rgbd 56 %); ADD-0.1d and the others are reported beside it.
+# Metric choice (fixed 2026-12-16, before any unit of these models was trained for the study):
+# the primary metric is ADD(-S)-0.1d (`ad_0.1d`: ADD-S where models_info declares a symmetry),
+# because it sees rotation: ground-truth translation with a uniformly random rotation scores
+# < 5 % on it (tests/test_eval_rotation.py), while it scores 29 % (mug) / 83 % (plug) on ADD
+# AUC@10cm, the previous primary, which therefore measured translation. Secondaries: the AUC of
+# ADD(-S) over 0-0.1 d, rotation accuracy at 15 / 30 deg (symmetry-aware), ADD AUC@10cm (for
+# continuity with the 2026-12-13 runs), median translation and rotation errors.
 name: study
 dataset: {recipe: study_dataset.yaml}
 variants:
@@ -42,6 +43,6 @@ training: {width: S, steps: {rgb: 300, rgbd: 600}, batch: 8, lr: 0.001, threads:
 eval:
   n_boot: 2000
   boot_seed: 0
-  primary_metric: add_auc_10cm
-  secondary_metrics: [add_0.1d, adds_auc_10cm, prj_5, te_median_mm, re_median_deg]
+  primary_metric: ad_0.1d
+  secondary_metrics: [ad_auc_0.1d, rot_15deg, rot_30deg, add_auc_10cm, te_median_mm, re_median_deg]
 cost: {runs: 50}

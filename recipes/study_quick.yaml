@@ -14,5 +14,5 @@ variants:
 seeds: [0, 1]
 training: {width: XS, steps: {rgb: 12, rgbd: 12}, batch: 4, lr: 0.001, threads: 1, workers: 2, n_points: 256,
            refiner_steps: 4}
-eval: {n_boot: 500, boot_seed: 0, primary_metric: add_0.1d}
+eval: {n_boot: 500, boot_seed: 0, primary_metric: ad_0.1d, secondary_metrics: [ad_auc_0.1d, rot_15deg, rot_30deg]}
 cost: {runs: 50}

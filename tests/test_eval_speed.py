@@ -116,7 +116,7 @@ def test_pair_errors_equal_reference_for_every_error_type():
     timings: dict[str, float] = {}
     new = pair_errors(models, obj, R_e, t_e, R_g, t_g, Kb, width, timings_s=timings)
     old = REF.pair_errors_reference(models, obj, R_e, t_e, R_g, t_g, Kb, width)
-    assert set(new) == set(old)
+    assert set(new) == set(old) | {"re_sym"}  # the symmetry-aware rotation error is new (issue 12)
     for name in old:
         np.testing.assert_allclose(new[name], old[name], rtol=0, atol=TOL_MM_PX, err_msg=name)
     assert set(timings) == {"add", "adds", "prj", "mssd", "mspd", "re_te"}

@@ -2,7 +2,7 @@
 """Write a BOP19 results CSV from a dataset's GT (optionally perturbed / with dropped estimates).
 
     python tools/results_from_gt.py DATASET --split test_L1 --method gt --out DIR \
-        [--rot-noise-deg 2] [--trans-noise-mm 5] [--drop-frac 0.1] [--seed 0]
+        [--rot-noise-deg 2] [--trans-noise-mm 5] [--drop-frac 0.1] [--random-rotation] [--seed 0]
 """
 
 from __future__ import annotations
@@ -27,9 +27,11 @@ def main(argv=None) -> int:
     p.add_argument("--method", required=True, help="method name (letters and digits)")
     p.add_argument("--out", required=True)
     p.add_argument("--dataset-name", default=None, help="DATASET part of the file name (default: folder name)")
-    p.add_argument("--rot-noise-deg", type=float, default=0.0)
-    p.add_argument("--trans-noise-mm", type=float, default=0.0)
-    p.add_argument("--drop-frac", type=float, default=0.0)
+    p.add_argument("--rot-noise-deg", type=float, default=0.0, help="rotation noise about a random axis, deg")
+    p.add_argument("--trans-noise-mm", type=float, default=0.0, help="translation noise per axis, mm")
+    p.add_argument("--drop-frac", type=float, default=0.0, help="fraction of estimates left out")
+    p.add_argument("--random-rotation", action="store_true",
+                   help="GT translation with a uniformly random rotation (the sanity case: should score ~0)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     try:
@@ -38,7 +40,7 @@ def main(argv=None) -> int:
         for split in a.split:
             path = results_from_gt(ds, split, a.out, a.method, rng, dataset_name=a.dataset_name,
                                    rot_noise_deg=a.rot_noise_deg, trans_noise_mm=a.trans_noise_mm,
-                                   drop_frac=a.drop_frac)
+                                   drop_frac=a.drop_frac, random_rotation=a.random_rotation)
             print(path)
     except LightlabError as exc:
         print(exc.format(), file=sys.stderr)

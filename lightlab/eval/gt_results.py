@@ -15,14 +15,16 @@ from lightlab.types import split_parts
 
 def results_from_gt(ds, split: str, out_dir: str | Path, method: str, rng: np.random.Generator | None = None, *,
                     dataset_name: str | None = None, rot_noise_deg: float = 0.0, trans_noise_mm: float = 0.0,
-                    drop_frac: float = 0.0, time_s: float = -1.0) -> Path:
+                    drop_frac: float = 0.0, time_s: float = -1.0, random_rotation: bool = False) -> Path:
     """Write ``METHOD_DATASET-SPLIT-SPLITTYPE.csv`` with one estimate per GT instance of the
     targets of ``split``.
 
     Noise: a rotation about a uniformly random axis by |N(0, rot_noise_deg)| degrees, applied
     on the left (R' = dR R), and N(0, trans_noise_mm) per translation axis. ``drop_frac`` of
-    the estimates are left out at random. ``rng`` is required when any noise or dropping is
-    asked for. The score is 1 for every row."""
+    the estimates are left out at random. ``random_rotation`` replaces every rotation by a
+    uniformly random one (GT translation kept): the case a metric that sees rotation must
+    score near 0. ``rng`` is required when any noise, dropping or random rotation is asked
+    for. The score is 1 for every row."""
     if not method.isalnum():
         raise LightlabError("method name must be letters and digits only", where="method",
                             expected="[A-Za-z0-9]+ (BOP file names split on '_' and '-')", found=method)
@@ -30,8 +32,8 @@ def results_from_gt(ds, split: str, out_dir: str | Path, method: str, rng: np.ra
     if not name.isalnum():
         raise LightlabError("dataset name must be letters and digits only", where="dataset_name",
                             expected="[A-Za-z0-9]+", found=name)
-    if (rot_noise_deg or trans_noise_mm or drop_frac) and rng is None:
-        raise ValueError("pass a numpy.random.Generator for noise or dropping")
+    if (rot_noise_deg or trans_noise_mm or drop_frac or random_rotation) and rng is None:
+        raise ValueError("pass a numpy.random.Generator for noise, dropping or random rotations")
     base, split_type = split_parts(split)
     fname = f"{method}_{name}-{base}" + (f"-{split_type}" if split_type else "") + ".csv"
     lines = [HEADER]
@@ -40,6 +42,8 @@ def results_from_gt(ds, split: str, out_dir: str | Path, method: str, rng: np.ra
         inst = [g for g in gts if g["obj_id"] == tg["obj_id"]][: tg["inst_count"]]
         for gt in inst:
             R, t = gt["cam_R_m2c"], gt["cam_t_m2c"]
+            if random_rotation:
+                R = Rotation.random(random_state=rng).as_matrix()
             if rot_noise_deg:
                 axis = rng.normal(size=3)
                 axis /= np.linalg.norm(axis)

@@ -189,7 +189,7 @@ def pair_errors(models: dict[int, ModelData], obj_id: np.ndarray, R_e, t_e, R_g,
     ``prj``, ``mssd``, ``mspd``, ``re_te``); a fused pass counts under ``add`` / ``prj``. The
     metrics then run one after another (no background thread), so that each is timed alone."""
     n = len(obj_id)
-    out = {name: np.empty(n) for name in ("add", "adds", "ad", "prj", "mssd", "mspd", "re", "te")}
+    out = {name: np.empty(n) for name in ("add", "adds", "ad", "prj", "mssd", "mspd", "re", "re_sym", "te")}
     clock = StageClock(timings_s)
     adds_jobs = []
     with ThreadPoolExecutor(max_workers=1) as background:
@@ -223,6 +223,8 @@ def pair_errors(models: dict[int, ModelData], obj_id: np.ndarray, R_e, t_e, R_g,
     for obj in np.unique(obj_id):
         sel = np.flatnonzero(obj_id == obj)
         out["ad"][sel] = out["adds"][sel] if models[int(obj)].symmetric else out["add"][sel]
+        with clock("re_te"):
+            out["re_sym"][sel] = M.re_sym_deg(R_e[sel], R_g[sel], models[int(obj)].S_R)
     with clock("re_te"):
         out["re"] = M.re_deg(R_e, R_g)
         out["te"] = M.te_mm(t_e, t_g)
@@ -289,6 +291,7 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
     tkey, kept, pair_e, pair_u = candidate_pairs(units, results)
     errs = {name: np.full(U, np.inf) for name in ERROR_TYPES}
     errs["re"] = np.full(U, np.inf)
+    errs["re_sym"] = np.full(U, np.inf)  # symmetry-aware, taken from the same pair as re
     errs["te"] = np.full(U, np.inf)
     if len(pair_e):
         pe = pair_errors(models, units["obj_id"][pair_u], results.R[pair_e], results.t_mm[pair_e],
@@ -304,6 +307,7 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
                 for name in ERROR_TYPES:
                     errs[name][us[0]] = pe[name][p]
                 errs["re"][us[0]] = pe["re"][p]
+                errs["re_sym"][us[0]] = pe["re_sym"][p]
                 errs["te"][us[0]] = pe["te"][p]
                 continue
             for name in ERROR_TYPES:
@@ -315,6 +319,7 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
                         errs[name][us[gi]] = pe[name][p]
                         if name == "rete":
                             errs["re"][us[gi]] = pe["re"][p]
+                            errs["re_sym"][us[gi]] = pe["re_sym"][p]
                             errs["te"][us[gi]] = pe["te"][p]
     diam = np.array([models[int(o)].diameter_mm for o in units["obj_id"]]) if U else np.zeros(0)
     return SplitErrors(split=split, scene_id=units["scene_id"].astype(np.int64), im_id=units["im_id"].astype(np.int64),

@@ -125,6 +125,19 @@ def re_deg(R_e, R_g) -> np.ndarray:
     return np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0)))
 
 
+def re_sym_deg(R_e, R_g, S_R) -> np.ndarray:
+    """Symmetry-aware rotation error in degrees, (B,): the smallest :func:`re_deg` between
+    ``R_e`` and ``R_g S`` over the object's symmetry rotations ``S_R`` (K, 3, 3), identity
+    included (BOP's convention: a symmetry acts in the model frame). Without declared
+    symmetries it equals :func:`re_deg`."""
+    R_e = np.asarray(R_e, dtype=np.float64).reshape(-1, 3, 3)
+    R_g = np.asarray(R_g, dtype=np.float64).reshape(-1, 3, 3)
+    best = np.full(len(R_e), np.inf)
+    for S in np.asarray(S_R, dtype=np.float64).reshape(-1, 3, 3):
+        best = np.minimum(best, re_deg(R_e, R_g @ S))
+    return best
+
+
 def te_mm(t_e, t_g) -> np.ndarray:
     """Translation error ||t - t^|| in mm, (B,)."""
     return np.linalg.norm(np.asarray(t_e, float).reshape(-1, 3) - np.asarray(t_g, float).reshape(-1, 3), axis=1)
