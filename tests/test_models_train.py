@@ -297,3 +297,19 @@ def test_study_typo_gets_line_and_suggestion(tmp_path):
         load_study(p)
     msg = str(ei.value)
     assert "eval.primary_metirc (line 7)" in msg and "did you mean `primary_metric`" in msg and str(p) in msg
+
+
+def test_train_cli_defaults_are_trainconfig_defaults():
+    """`lightlab train` shows its defaults in --help; they must be TrainConfig's own."""
+    import argparse
+    import dataclasses
+
+    from lightlab.models import cli as models_cli
+
+    parser = argparse.ArgumentParser()
+    models_cli.register(parser.add_subparsers(dest="cmd"))
+    args = parser.parse_args(["train", "--dataset", "d", "--model", "rgb", "--out", "x.pt"])
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    for name in ("attention", "seed", "width", "steps", "batch", "lr", "threads", "device", "split",
+                 "refiner_steps", "refine_iters"):
+        assert getattr(args, name) == defaults[name], name

@@ -8,31 +8,35 @@ import time
 
 def register(subparsers) -> None:
     """Add the models' sub-commands; each handler is stored as ``func``."""
-    p = subparsers.add_parser("train", help="train a pose model (rgb: Gen6D-shaped; rgbd: PVN-Lite) on a lightlab dataset")
-    p.add_argument("--dataset", required=True, help="BOP dataset folder")
-    p.add_argument("--model", required=True, choices=["rgb", "rgbd"])
-    p.add_argument("--attention", default="none", choices=["none", "eca", "simam"])
-    p.add_argument("--seed", type=int, default=0)
+    # defaults mirror TrainConfig's (tests/test_models_train.py checks they agree); shown in --help
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = subparsers.add_parser("train", formatter_class=fmt,
+                              help="train a pose model (rgb: Gen6D-shaped; rgbd: PVN-Lite) on a lightlab dataset")
+    p.add_argument("--dataset", required=True, help="BOP dataset folder (rendered by lightlab: train_L3, test_L*)")
+    p.add_argument("--model", required=True, choices=["rgb", "rgbd"], help="model family")
+    p.add_argument("--attention", default="none", choices=["none", "eca", "simam"],
+                   help="attention in the backbone (rgb) or the point/fused features (rgbd)")
+    p.add_argument("--seed", type=int, default=0, help="seed of weights, data order and augmentation")
     p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint file to write")
-    p.add_argument("--width", default="S", choices=["XS", "S", "M"])
-    p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--batch", type=int, default=8)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--width", default="S", choices=["XS", "S", "M"], help="backbone width")
+    p.add_argument("--steps", type=int, default=200, help="optimiser steps")
+    p.add_argument("--batch", type=int, default=8, help="examples per step")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (cosine schedule)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest beside other jobs)")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where to train")
     p.add_argument("--split", default="train_L3", help="training split (regime (i): nominal light only)")
     p.add_argument("--refiner-steps", type=int, default=0,
                    help="rgb: train Refiner-Lite for this many steps after the detector/selector (0: no refiner)")
     p.add_argument("--refine-iters", type=int, default=3, help="rgb: refiner iterations at prediction time")
     p.set_defaults(func=cmd_train)
 
-    p = subparsers.add_parser("predict", help="write a BOP19 results CSV for one split")
-    p.add_argument("--checkpoint", required=True)
-    p.add_argument("--dataset", required=True)
-    p.add_argument("--split", default="test_L3")
+    p = subparsers.add_parser("predict", formatter_class=fmt, help="write a BOP19 results CSV for one split")
+    p.add_argument("--checkpoint", required=True, help="a checkpoint written by `lightlab train`")
+    p.add_argument("--dataset", required=True, help="BOP dataset folder")
+    p.add_argument("--split", default="test_L3", help="split to estimate (e.g. test_L1, or test_L3auto)")
     p.add_argument("--out", required=True, metavar="CSV", help="e.g. ecaS_lightlab-test-L3.csv")
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where to run the model")
     p.set_defaults(func=cmd_predict)
 
     p = subparsers.add_parser("study", help="baseline vs ECA vs SimAM across light levels (resumable)")
