@@ -280,6 +280,38 @@ def test_camera_conditions_from_one_render_equal_separate_runs(tmp_path):
     assert "`auto` ([report](auto/report.md))" in index and "`fixed`" in index and "`clean`" not in index
 
 
+def test_killed_render_resumes_after_its_finished_views(tmp_path):
+    """A kill in the middle of a scene keeps its finished views: the rerun renders only the
+    rest (it says how many it kept), and the dataset equals a plain run's byte for byte."""
+    import re as re_mod
+
+    recipe = write_recipe(tmp_path, tiny_recipe(**{"splits.test.scenes": 1, "splits.test.images_per_scene": 4}))
+    plain = tmp_path / "plain"
+    _render(recipe, plain)
+    target = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "lightlab", "render", str(recipe), "--out", str(target), "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    views = target / ".lightlab" / "views" / "test_000000"
+    while time.time() < deadline and proc.poll() is None:
+        if len(list(views.glob("*.json"))) >= 1:
+            break
+        time.sleep(0.01)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    if proc.returncode == 0:
+        pytest.skip("the render finished before it could be killed")
+    run = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    kept = re_mod.search(r"test/000000: (\d) of 4 views were already written", run.stderr)
+    assert kept and int(kept.group(1)) >= 1, run.stderr[-2000:]
+    a, b = _tree_files(plain), _tree_files(target)
+    assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
+    assert not views.exists()  # the done marker took over
+
+
 def test_rerun_with_other_recipe_refuses(tiny, tmp_path, capsys):
     from lightlab.cli import main
 

@@ -133,3 +133,25 @@ def test_explicit_cuda_without_gpu_is_an_error(fresh):
         variants.resolve_variant("cuda_ad_rgb")
     assert "cuda_ad_rgb failed its probe render" in str(exc.value)
     assert "NVIDIA driver" in str(exc.value)
+
+
+def test_gc_is_paused_during_renders_and_restored_after():
+    pytest.importorskip("mitsuba")
+    import gc
+
+    from lightlab.rendering.backend import gc_paused
+
+    assert gc.isenabled()
+    with gc_paused():
+        assert not gc.isenabled()
+        with gc_paused():  # nested (or another thread's render)
+            assert not gc.isenabled()
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with gc_paused():
+            pass
+        assert not gc.isenabled()  # a caller's own choice is kept
+    finally:
+        gc.enable()

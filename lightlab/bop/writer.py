@@ -297,6 +297,44 @@ class SceneWriter:
             first = len(self._coco_anns)
             self._coco_anns += coco_image_annotations(im_id, obj_ids, info_entries, masks, masks_visib, first)
 
+    def image_entries(self, im_id: int) -> dict:
+        """The JSON entries this writer keeps for one added image (to resume a scene later
+        without rendering that image again; see :meth:`restore_image`)."""
+        im_id = int(im_id)
+        return {"camera": self._camera[im_id], "gt": self._gt[im_id], "gt_info": self._gt_info[im_id],
+                "light": self._light.get(im_id),
+                "coco_image": next((im for im in self._coco_images if im["id"] == im_id), None),
+                "coco_anns": [a for a in self._coco_anns if a["image_id"] == im_id]}
+
+    def restore_image(self, im_id: int, entries: Mapping) -> None:
+        """Take back an image whose files are already written (its :meth:`image_entries`).
+        Images must be restored in the order they were first added, so that COCO annotation
+        ids come out the same."""
+        im_id = int(im_id)
+        if im_id in self._camera:
+            raise ValueError(f"image {im_id} added twice to {self.dir}")
+        self._camera[im_id] = entries["camera"]
+        self._gt[im_id] = entries["gt"]
+        self._gt_info[im_id] = entries["gt_info"]
+        if entries.get("light") is not None:
+            self._light[im_id] = entries["light"]
+        if self.coco and entries.get("coco_image") is not None:
+            self._coco_images.append(entries["coco_image"])
+            self._obj_ids.update(e["obj_id"] for e in entries["gt"])
+            self._coco_anns += list(entries["coco_anns"])
+
+    def image_files(self, im_id: int) -> list[Path]:
+        """The files this writer wrote for one image (depth, masks, rgb, hdr), existing ones."""
+        name = layout.image_file_name(int(im_id))
+        stem = name[:-4]
+        found = []
+        for sub in ("depth", "rgb", "mask", "mask_visib", "hdr"):
+            folder = self.dir / sub
+            if folder.is_dir():
+                found += sorted(p for p in folder.iterdir() if p.name == name or p.name.startswith(stem + "_")
+                                or p.name == stem + ".exr")
+        return found
+
     def finish(self) -> Path:
         """Write ``scene_camera.json``, ``scene_gt.json``, ``scene_gt_info.json``,
         ``scene_gt_coco.json`` (when enabled) and ``scene_light.json`` (when any image

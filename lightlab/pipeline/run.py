@@ -44,12 +44,11 @@ from lightlab.bop.writer import MODEL_DIRS, write_camera_json, write_models, wri
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import TMP_SUFFIX, atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
 from lightlab.pipeline.progress import ProgressReporter
-from lightlab.pipeline.unit import render_unit
+from lightlab.pipeline.unit import STATE_DIR, render_unit
 from lightlab.plan.build import plan_from_file
 from lightlab.rendering.backend import set_thread_count, set_variant
 from lightlab.rendering.variants import resolve_variant
 
-STATE_DIR = ".lightlab"
 
 
 @dataclass(frozen=True)

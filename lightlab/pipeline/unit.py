@@ -8,6 +8,8 @@ so the levels are paired by construction.
 
 from __future__ import annotations
 
+import shutil
+import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -21,12 +23,55 @@ from lightlab import types as T
 from lightlab.bop import layout
 from lightlab.bop.gt_info import compute_gt_info, quantize_depth
 from lightlab.bop.writer import SceneWriter
+from lightlab.io.atomic import atomic_write_json, file_sha256, read_json
 from lightlab.camera.develop import condition_exposures, develop_levels
 from lightlab.camera.exposure import Exposure
 from lightlab.lighting import photometry as ph
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
 from lightlab.rendering.scene import SceneRenderer
+
+
+STATE_DIR = ".lightlab"  # lightlab's bookkeeping at the dataset root (never beside scene folders)
+
+
+def views_state_dir(out_root: Path, scene: T.SceneSpec) -> Path:
+    """Where a unit in progress records its finished views (removed when the unit is done)."""
+    return Path(out_root) / STATE_DIR / "views" / f"{scene.split}_{layout.scene_dir_name(scene.scene_id)}"
+
+
+def _view_marker(out: "UnitOutput", view: T.ViewSpec) -> None:
+    """Record a finished view: its JSON entries in every split and its files (bytes, SHA-256),
+    so a killed render resumes after it instead of from the scene's first view."""
+    root = Path(next(iter(out.writers.values())).root)
+    files = {}
+    for w in out.writers.values():
+        for p in w.image_files(view.im_id):
+            files[p.relative_to(root).as_posix()] = {"bytes": p.stat().st_size, "sha256": file_sha256(p)}
+    entries = {split: w.image_entries(view.im_id) for split, w in out.writers.items()}
+    atomic_write_json(views_state_dir(root, out.scene) / f"{layout.image_file_name(view.im_id, '')}.json",
+                      {"im_id": int(view.im_id), "entries": entries, "files": files})
+
+
+def _restorable_views(out_root: Path, scene: T.SceneSpec, writers: dict) -> int:
+    """Give the writers back the views a killed run finished (in order, while each view's
+    marker matches its files and splits) and return how many; the rest is rendered."""
+    folder = views_state_dir(out_root, scene)
+    restored = 0
+    for view in scene.views:
+        path = folder / f"{layout.image_file_name(view.im_id, '')}.json"
+        try:
+            rec = read_json(path) if path.is_file() else None
+        except ValueError:
+            rec = None
+        if not rec or set(rec.get("entries", {})) != set(writers) or not all(
+                (out_root / rel).is_file() and (out_root / rel).stat().st_size == f["bytes"]
+                and file_sha256(out_root / rel) == f["sha256"] for rel, f in rec.get("files", {}).items()):
+            break
+        for split, entries in rec["entries"].items():
+            writers[split].restore_image(view.im_id, entries)
+        restored += 1
+    return restored
 
 
 @dataclass
@@ -150,6 +195,7 @@ def _develop_and_write(out: UnitOutput, view: T.ViewSpec, vi: ViewInputs,
         result.n_images += 1
         n_images += 1
         t = time.perf_counter()
+    _view_marker(out, view)
     if out.on_image is not None:
         out.on_image(n_images)
 
@@ -179,10 +225,16 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     if plan.render.denoise != "none":  # (absent when off: records stay as they were)
         render_record["denoise"] = renderer.denoiser.record()
     out = UnitOutput(plan, scene, condition_exposures(plan), render_record, writers, result, timings, on_image)
+    restored = _restorable_views(out_root, scene, writers)
+    if restored:
+        print(f"lightlab: {scene.unit_id}: {restored} of {len(scene.views)} views were already written; "
+              "resuming after them", file=sys.stderr)
+        if on_image is not None:
+            on_image(restored * len(splits))
 
     output_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lightlab-output")
     pending = None
-    for view in scene.views:
+    for view in scene.views[restored:]:
         vi = render_view_inputs(plan, scene, view, renderer, timings)
         result.depth_clipped_px += vi.depth_clipped_px
         gt_poses = []
@@ -204,6 +256,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     t = time.perf_counter()
     for w in writers.values():
         w.finish()
+    shutil.rmtree(views_state_dir(out_root, scene), ignore_errors=True)  # the done marker takes over
     timings["write"] += time.perf_counter() - t
     # the renderer's own counter isolates mi.render from our conversion work
     timings["mitsuba_render_only"] = float(renderer.timings().get("render", {}).get("seconds", 0.0))

@@ -28,6 +28,7 @@ from lightlab.errors import CalibrationError, LightlabError, Problem
 from lightlab.lighting.photometry import luminance_nit
 from lightlab.plan.seeding import probe_round_seed
 from lightlab.rendering import frames
+from lightlab.rendering.backend import render as backend_render
 from lightlab.rendering.materials import rgb_value
 from lightlab.types import ProbeSpec
 
@@ -115,7 +116,7 @@ class GroupProbe:
             else:
                 params[key] = frames.to_mitsuba_transform(M)
         params.update()
-        img = np.array(mi.render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_px, C)
+        img = np.array(backend_render(sc, seed=int(seed), spp=spp_px), dtype=np.float64)  # (n_px, n_px, C)
         if not np.isfinite(img).all():
             raise LightlabError("probe render produced non-finite values", where=where,
                                 expected="finite radiance", found="NaN/inf")

@@ -30,6 +30,7 @@ from lightlab.rendering.emitters import BitmapCache, group_emitters, safe_id
 from lightlab.rendering.materials import bsdf_dict, warn_glass_depth
 from lightlab.rendering.probe import GroupProbe, ViewCalibration, calibrate_groups
 from lightlab.rendering.raycast import LABEL_BACKGROUND, LABEL_CLUTTER, GroundTruth, GroundTruthCaster
+from lightlab.rendering.backend import render as backend_render
 from lightlab.rendering.backend import set_variant
 from lightlab.rendering.denoise import Denoiser
 from lightlab.rendering.variants import resolve_variant
@@ -265,7 +266,7 @@ class SceneRenderer:
         n = int(self.settings.spp if spp is None else spp)
         if n < 1:
             raise LightlabError("spp must be >= 1", where="render.spp", expected=">= 1", found=str(n))
-        img = mi.render(self._group_scenes[group], seed=int(view.render_seed), spp=n)
+        img = backend_render(self._group_scenes[group], seed=int(view.render_seed), spp=n)
         arr = np.asarray(np.array(img), dtype=np.float32)[..., :3]
         bad = ~np.isfinite(arr)
         if bad.any():
@@ -291,7 +292,7 @@ class SceneRenderer:
             self._group_params[AUX] = mi.traverse(self._aux_scene)
             self._view_of[AUX] = None
         self._set_view(AUX, view)
-        img = mi.render(self._aux_scene, seed=int(view.render_seed), spp=int(self.settings.spp))
+        img = backend_render(self._aux_scene, seed=int(view.render_seed), spp=int(self.settings.spp))
         arr = np.asarray(np.array(img), dtype=np.float32)
         names = list(self._aux_scene.integrator().aov_names())
         albedo = arr[..., [names.index(f"albedo.{c}") for c in "RGB"]]
