@@ -22,8 +22,8 @@
 # Metric choice (fixed 2026-12-16, before any unit of these models was trained for the study):
 # the primary metric is ADD(-S)-0.1d (`ad_0.1d`: ADD-S where models_info declares a symmetry),
 # because it sees rotation: ground-truth translation with a uniformly random rotation scores
-# < 5 % on it (tests/test_eval_rotation.py), while it scores 29 % (mug) / 83 % (plug) on ADD
-# AUC@10cm, the previous primary, which therefore measured translation. Secondaries: the AUC of
+# < 5 % on it (tests/test_eval_rotation.py), while it scored 29 % (mug) / 83 % (plug) on ADD
+# AUC@10cm, the previous primary (measured in issue 12's review), which therefore measured translation. Secondaries: the AUC of
 # ADD(-S) over 0-0.1 d, rotation accuracy at 15 / 30 deg (symmetry-aware), ADD AUC@10cm (for
 # continuity with the 2026-12-13 runs), median translation and rotation errors.
 name: study
