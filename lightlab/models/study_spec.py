@@ -121,9 +121,25 @@ def _known_metric(name: str) -> str:
     return name
 
 
+class PreregisteredSpec(_Strict):
+    """The primary comparisons, fixed in the recipe before any unit is trained: for every
+    attention variant vs its family's baseline, the paired difference of the primary metric at
+    ``reference_level`` and the differences of the drops ``reference_level -> each of drops_to``.
+    Their p-values are Holm-corrected together (the whole study is one family)."""
+
+    reference_level: str = Field("L3", description="level of the headline comparison (the training light)")
+    drops_to: list[str] = Field(default_factory=lambda: ["L1", "L5"],
+                                description="levels whose drop from the reference level is compared")
+    alpha: float = Field(0.05, gt=0, lt=0.5, description="family-wise error rate of the pre-registered comparisons")
+    power: float = Field(0.8, gt=0.5, lt=1, description="power at which the minimum detectable effect is stated")
+    mde_target_points: float = Field(2.0, gt=0, description="wanted minimum detectable paired effect at the "
+                                     "reference level, points of the primary metric")
+
+
 class EvalSpec(_Strict):
-    n_boot: int = Field(2000, ge=100)
+    n_boot: int = Field(2000, ge=100, description="hierarchical bootstrap replicates (seeds x scenes)")
     boot_seed: int = 0
+    preregistered: PreregisteredSpec = Field(default_factory=PreregisteredSpec)
     primary_metric: str = "add_0.1d"
     secondary_metrics: list[str] = Field(default_factory=lambda: ["add_auc_10cm", "te_median_mm", "re_median_deg",
                                                                   "prj_5"])
