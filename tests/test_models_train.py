@@ -169,13 +169,40 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
     assert (out / "study_report.md").is_file() and (out / "study_curves.png").is_file()
     agg = res["aggregate"]["rgbd-simam"]["levels"]["L1"]
     assert "diff_vs_baseline" in agg and len(agg["per_seed"]) == 2
-    assert res["costs"]["rgbd-none"]["params"] == res["costs"]["rgbd-simam"]["params"]
+    assert res["timing"]["costs"]["rgbd-none"]["params"] == res["timing"]["costs"]["rgbd-simam"]["params"]
+    # the crossed seed x scene bootstrap, the pre-registered comparisons (default: the dataset's
+    # reference level, drops to the darkest and brightest) and the detection diagnostic
+    pre = res["preregistered"]
+    assert [c["contrast"] for c in pre["comparisons"]] == ["L3", "L3->L1", "L3->L5"]
+    assert pre["comparisons"][0]["power"]["n_seeds"] == 2
+    assert set(res["detection"]["rgbd-none"]) == {"L1", "L2", "L3", "L4", "L5"}
+    report = (out / "study_report.md").read_text()
+    assert "## Pre-registered comparisons" in report and "## Power" in report and "## Stage diagnostics" in report
     mtime = (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns
+    before = (out / "study.json").read_bytes()
+    assert b"wall_s" not in before and b"latency_ms" not in before  # timings live in study_timing.json
+    assert "latency_ms_total" in json.loads((out / "study_timing.json").read_text())["costs"]["rgbd-none"]
     logs = []
     run_study(study, out, log=logs.append, allow_external_paths=True)  # resumes: nothing is retrained
     assert (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns == mtime
     assert any("resumed" in m for m in logs)
-    assert json.loads((out / "study.json").read_text())["primary_metric"] == "add_0.1d"
+    assert (out / "study.json").read_bytes() == before  # a resumed study writes the same study.json
+    assert json.loads(before)["primary_metric"] == "add_0.1d"
+
+
+def test_study_preregistered_level_must_exist(toy, tmp_path):
+    from lightlab.errors import LightlabError
+    from lightlab.models.study import run_study
+
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: t\ndataset: {{dir: {toy}}}\nvariants:\n  - {{family: rgbd, attention: none}}\n"
+                     "seeds: [0]\ntraining: {width: XS, steps: 2, batch: 2, img_px: 64, n_points: 64}\n"
+                     "eval: {preregistered: {reference_level: L3, drops_to: [L9]}}\n")
+    with pytest.raises(LightlabError) as ei:
+        run_study(study, tmp_path / "out", log=lambda m: None, allow_external_paths=True)
+    msg = str(ei.value)
+    assert "eval.preregistered.drops_to[0]" in msg and "L1, L2, L3, L4, L5" in msg and str(study) in msg
+    assert not (tmp_path / "out" / "units" / "rgbdnones0").exists()  # refused before training
 
 
 @pytest.mark.slow
@@ -211,7 +238,7 @@ def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
     side = json.loads(next((out / "results").glob("rgbnones0_*L1.csv.gates.json")).read_text())
     assert side["checkpoint_sha256"] == file_sha256(rgb / "model.pt")
     assert rgbd_csv.stat().st_mtime_ns == rgbd_mtime  # the RGB-D unit was not touched
-    assert "refiner" in res["costs"]["rgb-none"]["stages"]
+    assert "refiner" in res["timing"]["costs"]["rgb-none"]["stages"]
     logs = []
     run_study(recipe(", refiner_steps: 2, refine_iters: 1"), out, log=logs.append, allow_external_paths=True)
     assert sum("resumed" in m for m in logs) == 2
@@ -254,7 +281,7 @@ def test_study_quick_recipe_renders_and_runs(tmp_path):
     assert [r["level"] for r in res["levels"]] == ["L1", "L2", "L3", "L4", "L5"]
     assert len(res["units"]) == 12 and (tmp_path / "sq" / "study_report.md").is_file()
     # the quick study refines its RGB poses: the refiner is trained, timed and stated in the report
-    assert "refiner" in res["costs"]["rgb-none"]["stages"]
+    assert "refiner" in res["timing"]["costs"]["rgb-none"]["stages"]
     assert "refined by Refiner-Lite (4 training steps)" in (tmp_path / "sq" / "study_report.md").read_text()
 
 

@@ -182,30 +182,6 @@ def level_covariates(ds: BopDataset, split: str) -> dict:
 
 
 # ---------------------------------------------------------------------------- evaluate
-def _weighted_median_reps(values: np.ndarray, cluster_idx: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Lower weighted median per replicate: values (U,), each unit weighted by its cluster's
-    draw count ``weights`` (B, C) -> (B,).
-
-    The cumulative weight at the k-th smallest value is sum_c W[b, c] n_c(k), with n_c(k) the
-    units of cluster c among the first k: one matrix product with the (C, U) running counts
-    instead of a gather and a cumulative sum over (B, U). Integer-valued sums below 2^53 are
-    exact in float64, so this picks the same element as the running sum of unit weights."""
-    order = np.argsort(values, kind="stable")
-    v = values[order]
-    C = weights.shape[1]
-    running = np.zeros((C, len(v)))
-    running[cluster_idx[order], np.arange(len(v))] = 1.0
-    np.cumsum(running, axis=1, out=running)
-    W = weights.astype(np.float64)
-    out = np.empty(W.shape[0])
-    step = max(1, 4_000_000 // max(1, len(v)))
-    for s in range(0, W.shape[0], step):
-        cw = W[s:s + step] @ running                       # (b, U) cumulative weights
-        half = cw[:, -1:] / 2.0
-        out[s:s + step] = v[np.argmax(cw >= half, axis=1)]
-    return out
-
-
 def _finite(x):
     if x is None:
         return None
@@ -321,7 +297,7 @@ def bootstrap_metrics(scores: Scores, metric_names: list[str], n_boot: int, boot
                 v = vals[name]
                 if METRICS[name].kind == "median":
                     point[(m, sp, name)] = float(np.median(v))
-                    reps[(m, sp, name)] = _weighted_median_reps(v, cidx, W)
+                    reps[(m, sp, name)] = S.bootstrap_weighted_medians(v, cidx, W)
                 else:
                     point[(m, sp, name)] = float(np.mean(v))
                     reps[(m, sp, name)] = S.bootstrap_means(v, cidx, W)[:, 0]

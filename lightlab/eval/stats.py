@@ -52,6 +52,30 @@ def bootstrap_means(values: np.ndarray, cluster_idx: np.ndarray, weights: np.nda
         return num / den
 
 
+def bootstrap_weighted_medians(values: np.ndarray, cluster_idx: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Lower weighted median per replicate: values (U,), each unit weighted by its cluster's
+    draw count ``weights`` (B, C) -> (B,).
+
+    The cumulative weight at the k-th smallest value is sum_c W[b, c] n_c(k), with n_c(k) the
+    units of cluster c among the first k: one matrix product with the (C, U) running counts
+    instead of a gather and a cumulative sum over (B, U). Integer-valued sums below 2^53 are
+    exact in float64, so this picks the same element as the running sum of unit weights."""
+    order = np.argsort(values, kind="stable")
+    v = values[order]
+    C = weights.shape[1]
+    running = np.zeros((C, len(v)))
+    running[cluster_idx[order], np.arange(len(v))] = 1.0
+    np.cumsum(running, axis=1, out=running)
+    W = weights.astype(np.float64)
+    out = np.empty(W.shape[0])
+    step = max(1, 4_000_000 // max(1, len(v)))
+    for s in range(0, W.shape[0], step):
+        cw = W[s:s + step] @ running                       # (b, U) cumulative weights
+        half = cw[:, -1:] / 2.0
+        out[s:s + step] = v[np.argmax(cw >= half, axis=1)]
+    return out
+
+
 def bootstrap_statistic(values: np.ndarray, cluster_idx: np.ndarray, weights: np.ndarray, stat=np.median) -> np.ndarray:
     """Replicates of an arbitrary statistic (e.g. median) of ``values`` (U,) -> (B,). Loops
     over replicates (use :func:`bootstrap_means` for means)."""

@@ -85,5 +85,5 @@ def cmd_study(args: argparse.Namespace) -> int:
     from lightlab.models.study import run_study
 
     res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths)
-    _log(f"report: {args.out}/study_report.md ({res['wall_s']:.0f} s)")
+    _log(f"report: {args.out}/study_report.md ({res['timing']['wall_s']:.0f} s)")
     return 0

@@ -1,15 +1,14 @@
 """``lightlab study``: baseline vs ECA vs SimAM over the light levels, resumable.
 
-Steps: validate the study YAML -> render (or reuse) the dataset -> train every
-(variant, seed) unit (checkpoint + done marker; a killed study resumes) -> predict every
-test level -> ``evaluate`` once per (family, seed) with the family's ``none`` variant of the
-same seed as baseline (scene bootstrap, paired) -> aggregate over seeds (mean with a
-t-interval; per-seed paired differences vs baseline with a t-interval) -> cost table measured
-in this run -> ``study.json``, ``study_report.md``, ``study_curves.png``.
-
-Seeds are aggregated with a t-interval over seeds, not with the hierarchical (seed, scene)
-bootstrap: the evaluator's per-target values are not exposed. Per-seed scene-bootstrap CIs are
-kept in study.json.
+Steps: validate the study YAML (the pre-registered comparisons included) -> render (or
+reuse) the dataset -> train every (variant, seed) unit (checkpoint + done marker; a killed
+study resumes) -> predict every test level -> the evaluator's report once per (family, seed),
+baseline the family's ``none`` of the same seed (kept as per-seed evidence) -> every seed of a
+family scored together, statistics from a crossed seed x scene bootstrap
+(:mod:`lightlab.models.study_stats`) -> stage diagnostics (detection from the estimates, the
+RGB selector's top-1 on ground-truth crops) -> cost table measured in this run ->
+``study.json`` (no timings: a resumed study rewrites it byte for byte), ``study_timing.json``,
+``study_report.md``, ``study_curves.png``.
 """
 
 from __future__ import annotations
@@ -18,38 +17,32 @@ import io
 import math
 import multiprocessing as mp
 import os
+import subprocess
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import matplotlib.pyplot as plt  # the Agg backend is chosen by lightlab.eval.report
 import numpy as np
 import torch
-from scipy import stats
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import LightlabError
-from lightlab.eval.api import evaluate
+from lightlab.eval.api import evaluate, level_table, parse_results, score_methods
 from lightlab.io.paths import ExternalPathError, resolve_recipe_file
 from lightlab.io.atomic import (atomic_write_bytes, atomic_write_json, atomic_write_text, file_sha256, read_json,
                                 read_png)
 from lightlab.models.cost import measure_variants
 from lightlab.models.kernels import kernel_status
+from lightlab.models.data import load_frames
+from lightlab.models.diagnostics import selector_top1
+from lightlab.models.study_stats import detection_summary, family_statistics, preregistered
 from lightlab.models.study_spec import DATASET_NAME, family_steps, load_study, method_name
-from lightlab.models.train import predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
+from lightlab.models.train import load_checkpoint, predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
 from lightlab.pipeline.run import render_recipe
 
-
-
-def t_interval(x: np.ndarray, conf: float = 0.95) -> tuple[float, float, float]:
-    """Mean and two-sided t-interval; the interval is NaN for fewer than 2 values."""
-    x = np.asarray(x, float)
-    m = float(np.mean(x))
-    if len(x) < 2:
-        return m, math.nan, math.nan
-    half = float(stats.t.ppf(0.5 + conf / 2, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x)))
-    return m, m - half, m + half
 
 
 def _fmt(v: float, pts: bool = True) -> str:
@@ -100,6 +93,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
         raise LightlabError("dataset has no test_* splits", file=str(ds_dir), expected="test_L1 .. test_L5",
                             found=", ".join(ds.splits()))
     levels = [s.split("_", 1)[1] for s in test_splits]
+    # the pre-registered levels are checked before anything is trained
+    ladder, dataset_ref = level_table(ds)
+    ref_level, drops_to = _preregistered_levels(spec, study_path, [r["level"] for r in ladder], dataset_ref)
 
     # 2. train + predict, resumable per unit (a unit = one (variant, seed))
     tr = spec.training
@@ -143,12 +139,18 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             gates = {lv: read_json(str(f) + ".gates.json")["gates"] for f, lv in zip(files, levels)}
             units[name] = {"family": v.family, "attention": v.attention, "seed": seed, "files": files,
                            "gates": gates, **rec}
+            if v.family == "rgb":
+                units[name]["selector"] = _selector_diagnostics(name, udir, ds_dir, list(zip(test_splits, levels)),
+                                                                tr.threads, log)
     log("training and prediction done")
 
-    # 3. evaluate per (family, seed), baseline = that family's 'none' of the seed
+    # 3. the evaluator's report per (family, seed), baseline = that family's 'none' of the seed
+    #    (robustness.csv / report.md with scene-bootstrap CIs of one seed, kept as evidence)
     pm = spec.eval.primary_metric
+    metric_names = [pm] + [m for m in spec.eval.secondary_metrics if m != pm]
+    families = sorted({v.family for v in spec.variants})
     evals = {}
-    for fam in sorted({v.family for v in spec.variants}):
+    for fam in families:
         for seed in spec.seeds:
             names = [method_name(v.family, v.attention, seed) for v in spec.variants if v.family == fam]
             files = [f for n in names for f in units[n]["files"]]
@@ -157,23 +159,36 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
                                           n_boot=spec.eval.n_boot, boot_seed=spec.eval.boot_seed)
     some = next(iter(evals.values()))  # metric names were checked when the study file loaded
     level_ids = [r["level"] for r in some["levels"]]
-    ref_level = some["reference_level"]
 
-    # 4. aggregate over seeds
-    secondary = {m: {f"{v.family}-{v.attention}": _agg_metric(evals, v, spec.seeds, m, level_ids)
-                     for v in spec.variants} for m in spec.eval.secondary_metrics}
-    agg = {}
+    # 4. the study's statistics: all seeds of a family scored together; crossed (seed x scene)
+    #    bootstrap; level-corrected intervals; the pre-registered comparisons and their power
+    level_splits = [(r["level"], r["split"]) for r in some["levels"]]
+    fam_stats, detection = {}, {}
+    for fam in families:
+        atts = [v.attention for v in spec.variants if v.family == fam]
+        methods = {att: [method_name(fam, att, s) for s in spec.seeds] for att in atts}
+        files = [f for names in methods.values() for n in names for f in units[n]["files"]]
+        by_method = parse_results(ds, files, None, [sp for _, sp in level_splits])
+        scores = score_methods(ds, by_method, [sp for _, sp in level_splits])
+        fam_stats[fam] = family_statistics(scores, methods, level_splits, ref_level, drops_to, metric_names,
+                                           spec.eval.n_boot, spec.eval.boot_seed, spec.eval.preregistered.alpha)
+        for att, names in methods.items():
+            detection[f"{fam}-{att}"] = detection_summary(scores, by_method, names, level_splits)
+    pre = spec.eval.preregistered
+    prereg = preregistered(fam_stats, pm, ref_level, drops_to, pre.alpha, pre.power, pre.mde_target_points / 100.0)
+    selector = {f"{v.family}-{v.attention}": _selector_summary([units[method_name(v.family, v.attention, s)]
+                                                                for s in spec.seeds], level_ids)
+                for v in spec.variants if v.family == "rgb"}
+    agg, secondary = {}, {m: {} for m in metric_names[1:]}
     for v in spec.variants:
         key = f"{v.family}-{v.attention}"
-        per_level = _agg_metric(evals, v, spec.seeds, pm, level_ids)
-        # headline drops L_ref -> darkest / brightest, per seed, then a t-interval
-        drops = {}
-        for end in (level_ids[0], level_ids[-1]):
-            d = [per_level[end]["per_seed"][i]["value"] - per_level[ref_level]["per_seed"][i]["value"]
-                 for i in range(len(spec.seeds))]
-            m_, l_, h_ = t_interval(np.array(d, float))
-            drops[f"{ref_level}->{end}"] = {"mean": m_, "t_low": l_, "t_high": h_}
-        agg[key] = {"family": v.family, "attention": v.attention, "levels": per_level, "drops": drops}
+        st = fam_stats[v.family]["variants"][v.attention]
+        for m in metric_names[1:]:
+            secondary[m][key] = {lv: st["levels"][lv][m] for lv in level_ids}
+        agg[key] = {"family": v.family, "attention": v.attention,
+                    "levels": {lv: st["levels"][lv][pm] | {"per_seed_evaluator": _seed_rows(evals, v, spec.seeds, pm, lv)}
+                               for lv in level_ids},
+                    "drops": {k: d[pm] for k, d in st["drops"].items()}}
 
     # 5. cost table, measured here with one counter and one timer
     H, W = _frame_hw(ds, test_splits[0])
@@ -187,50 +202,130 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
               (units[method_name(v.family, v.attention, s)].get("refiner_train_time_s") or 0.0) for s in spec.seeds]
         costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(tt))
 
-    result = {"study": spec.model_dump(), "dataset": str(ds_dir), "levels": some["levels"], "reference_level": ref_level,
-              "primary_metric": pm, "aggregate": agg, "secondary": secondary,
-              "metric_units": {m: some["metrics"][m]["unit"] for m in [pm] + spec.eval.secondary_metrics},
-              "costs": costs, "simam_inference": kernel_status(),
-              "units": {k: {kk: vv for kk, vv in u.items() if kk != "files"} for k, u in units.items()},
-              "eval_dirs": {f"{f}-s{s}": str(out / "eval" / f"{f}-s{s}") for f, s in evals},
-              "seed_aggregation": "mean over seeds with t-interval; paired per-seed differences vs the family's "
-                                  "'none' variant with t-interval (not the hierarchical bootstrap)",
-              "torch": torch.__version__, "wall_s": time.perf_counter() - t_start}
+    result = {"study": spec.model_dump(), "dataset": _relative(ds_dir, out), "levels": some["levels"],
+              "reference_level": ref_level, "primary_metric": pm, "aggregate": agg, "secondary": secondary,
+              "preregistered": prereg, "detection": detection, "selector": selector,
+              "statistics": {fam: {k: v for k, v in st.items() if k not in ("variants", "_replicates")}
+                             for fam, st in fam_stats.items()},
+              "metric_units": {m: some["metrics"][m]["unit"] for m in metric_names},
+              "simam_inference": kernel_status(),
+              "units": {k: {kk: vv for kk, vv in u.items() if kk != "files" and not kk.endswith("_time_s")}
+                        for k, u in units.items()},
+              "eval_dirs": {f"{f}-s{s}": _relative(out / "eval" / f"{f}-s{s}", out) for f, s in evals},
+              "seed_aggregation": SEED_AGGREGATION,
+              "code": _code_version(), "torch": torch.__version__}
+    # timings (wall, training times, the measured cost table) are kept in their own record, so a
+    # resumed study rewrites study.json byte for byte; study_report.md shows both
+    timing = {"wall_s": time.perf_counter() - t_start, "costs": costs,
+              "units": {k: {kk: vv for kk, vv in u.items() if kk.endswith("_time_s")} for k, u in units.items()}}
     atomic_write_json(out / "study.json", result, pretty=True)
+    atomic_write_json(out / "study_timing.json", timing, pretty=True)
     _plot(result, out / "study_curves.png")
-    atomic_write_text(out / "study_report.md", render_report(result))
+    atomic_write_text(out / "study_report.md", render_report(result, timing))
     log(f"study written to {out}")
-    return result
+    return {**result, "timing": timing}
+
+
+SEED_AGGREGATION = ("mean over seeds; intervals from a crossed bootstrap that resamples seeds and test scenes "
+                    "independently (lightlab.eval.hierarchical), Bonferroni-corrected over the levels; the "
+                    "pre-registered comparisons Holm-corrected together")
+
+
+def _relative(path: Path, base: Path) -> str:
+    """``path`` relative to ``base`` when it lies inside it (so a study folder can move and a
+    resumed study writes the same bytes), else absolute."""
+    try:
+        return Path(os.path.relpath(Path(path).resolve(), Path(base).resolve())).as_posix() \
+            if Path(path).resolve().is_relative_to(Path(base).resolve()) else str(Path(path).resolve())
+    except ValueError:
+        return str(Path(path).resolve())
+
+
+def _code_version() -> dict:
+    """lightlab's version and, in a git checkout, its commit and whether the tree had changes."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        info: dict = {"lightlab": version("lightlab")}
+    except PackageNotFoundError:
+        info = {"lightlab": None}
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        info.update({"git_commit": head, "git_dirty": bool(dirty)})
+    except (OSError, subprocess.SubprocessError):
+        info["git_commit"] = None
+    return info
+
+
+def _preregistered_levels(spec, study_path: Path, level_ids: list[str], dataset_ref: str) -> tuple[str, list[str]]:
+    """The pre-registered reference level and drop end levels, checked against the dataset."""
+    pre = spec.eval.preregistered
+    ref = pre.reference_level or dataset_ref
+    ends = pre.drops_to if pre.drops_to is not None else [level_ids[0], level_ids[-1]]
+    for where, lv in [("eval.preregistered.reference_level", ref)] + [
+            (f"eval.preregistered.drops_to[{i}]", e) for i, e in enumerate(ends)]:
+        if lv not in level_ids:
+            raise LightlabError("pre-registered level is not a test level of the dataset", file=str(study_path),
+                                where=where, expected=", ".join(level_ids), found=str(lv))
+    if ref in ends:
+        raise LightlabError("a drop must end at another level than the reference", file=str(study_path),
+                            where="eval.preregistered.drops_to", expected=f"levels other than {ref}", found=ref)
+    return ref, list(ends)
+
+
+def _seed_rows(evals: dict, v, seeds: list[int], metric: str, level: str) -> list[dict]:
+    """The evaluator's per-seed values with their scene-bootstrap CIs (one seed each)."""
+    rows = []
+    for seed in seeds:
+        ev = evals[(v.family, seed)]
+        m = method_name(v.family, v.attention, seed)
+        met = ev["methods"][m]["levels"][level]["metrics"][metric]
+        row = {"seed": seed, "value": met["value"], "ci_low": met["ci_low"], "ci_high": met["ci_high"]}
+        if v.attention != "none":
+            row["diff_vs_baseline"] = ev["comparisons_vs_baseline"][m][level][metric]
+        rows.append(row)
+    return rows
+
+
+def _selector_diagnostics(name: str, udir: Path, ds_dir, level_splits, threads: int, log=None,
+                          max_targets: int = 200) -> dict:
+    """RGB: the selector's top-1 viewpoint accuracy on ground-truth crops per test level
+    (``units/<name>/selector.json``, redone when ``model.pt`` changes)."""
+    model_path = Path(udir) / "model.pt"
+    sha = file_sha256(model_path)
+    path = Path(udir) / "selector.json"
+    if path.is_file():
+        rec = read_json(path)
+        if rec.get("checkpoint_sha256") == sha:
+            return rec["levels"]
+    torch.set_num_threads(threads)
+    model, ckpt = load_checkpoint(model_path)
+    ds = BopDataset(ds_dir)
+    levels = {lv: selector_top1(model, ckpt, load_frames(ds, sp), max_targets) for sp, lv in level_splits}
+    atomic_write_json(path, {"checkpoint_sha256": sha, "max_targets": max_targets, "levels": levels}, pretty=True)
+    if log:
+        log(f"[{name}] selector top-1 on ground-truth crops: " +
+            ", ".join(f"{lv} {100 * r['top1']:.1f} %" for lv, r in levels.items()))
+    return levels
+
+
+def _selector_summary(unit_recs: list[dict], level_ids: list[str]) -> dict:
+    """Mean over seeds of the selector's top-1 and chosen-view angle per level, with chance."""
+    out = {}
+    for lv in level_ids:
+        rows = [u["selector"][lv] for u in unit_recs if u.get("selector") and lv in u["selector"]]
+        if rows:
+            out[lv] = {"top1": float(np.mean([r["top1"] for r in rows])),
+                       "top1_per_seed": [r["top1"] for r in rows],
+                       "chosen_view_angle_median_deg": float(np.mean([r["chosen_view_angle_median_deg"] for r in rows])),
+                       "chance": rows[0]["chance"], "n_targets": rows[0]["n"]}
+    return out
 
 
 def _num(x) -> float:
     return math.nan if x is None else float(x)
-
-
-def _agg_metric(evals: dict, v, seeds: list[int], metric: str, level_ids: list[str]) -> dict:
-    """Per level: mean over seeds with a t-interval, and (non-baseline) the mean of the
-    per-seed paired differences vs the same seed's baseline with a t-interval."""
-    per_level = {}
-    for lv in level_ids:
-        vals, diffs, seed_rows = [], [], []
-        for seed in seeds:
-            ev = evals[(v.family, seed)]
-            m = method_name(v.family, v.attention, seed)
-            met = ev["methods"][m]["levels"][lv]["metrics"][metric]
-            vals.append(_num(met["value"]))
-            row = {"seed": seed, "value": met["value"], "ci_low": met["ci_low"], "ci_high": met["ci_high"]}
-            if v.attention != "none":
-                c = ev["comparisons_vs_baseline"][m][lv][metric]
-                diffs.append(_num(c["diff"]))
-                row["diff_vs_baseline"] = c
-            seed_rows.append(row)
-        mean, lo, hi = t_interval(np.array(vals, float))
-        ent = {"mean": mean, "t_low": lo, "t_high": hi, "per_seed": seed_rows}
-        if diffs:
-            dm, dlo, dhi = t_interval(np.array(diffs, float))
-            ent["diff_vs_baseline"] = {"mean": dm, "t_low": dlo, "t_high": dhi, "per_seed": diffs}
-        per_level[lv] = ent
-    return per_level
 
 
 def _refiner_state(steps, iters) -> tuple:
@@ -338,9 +433,9 @@ def _plot(res: dict, path: Path) -> None:
                 f, att = key.split("-", 1)
                 if f != fam:
                     continue
-                m = np.array([levels_[l]["mean"] for l in lv], float)
-                lo = np.array([levels_[l]["t_low"] for l in lv], float)
-                hi = np.array([levels_[l]["t_high"] for l in lv], float)
+                m = np.array([_num(levels_[l]["value"]) for l in lv], float)
+                lo = np.array([_num(levels_[l]["ci_low"]) for l in lv], float)
+                hi = np.array([_num(levels_[l]["ci_high"]) for l in lv], float)
                 col = {"none": "C0", "eca": "C1", "simam": "C2"}[att]
                 ax.plot(x, 100 * m, marker="o", label=att, color=col)
                 if np.all(np.isfinite(lo)):
@@ -349,7 +444,7 @@ def _plot(res: dict, path: Path) -> None:
             ax.set_ylim(-2, 102)
             ax.set_xlabel("light level (EV100 spacing)" if x is ev else "light level")
             ax.set_ylabel(f"{metric} (%)")
-            ax.set_title(f"{fam}: {metric}, mean over seeds, 95% t-CI", fontsize=9)
+            ax.set_title(f"{fam}: {metric}, mean over seeds, seed x scene bootstrap CI", fontsize=9)
             ax.legend(fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
@@ -362,108 +457,183 @@ def _steps_text(steps) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(steps.items())) if isinstance(steps, dict) else str(steps)
 
 
-def render_report(res: dict) -> str:
+def _ci(e: dict, pts: bool = True, lo: str = "ci_low", hi: str = "ci_high") -> str:
+    if e.get(lo) is None or e.get(hi) is None:
+        return ""
+    return f" [{_fmt(e[lo], pts)}, {_fmt(e[hi], pts)}]"
+
+
+def _p(x) -> str:
+    return "n/a" if x is None else (f"{x:.3f}" if x >= 0.001 else "<0.001")
+
+
+def _val(e: dict, rate: bool) -> str:
+    v = e.get("value")
+    if rate:
+        return _fmt(_num(v), False)
+    return f"{v:.1f}" if v is not None else "inf"
+
+
+def _diff(d: dict, rate: bool) -> str:
+    if rate:
+        return _fmt(_num(d.get("value"))) + _ci(d)
+    v = d.get("value")
+    ci = "" if d.get("ci_low") is None or d.get("ci_high") is None else f" [{d['ci_low']:+.1f}, {d['ci_high']:+.1f}]"
+    return (f"{v:+.1f}" if v is not None else "n/a") + ci
+
+
+def render_report(res: dict, timing: dict | None = None) -> str:
+    """``study_report.md`` from ``study.json``'s content and the timing record (cost table)."""
     pm = res["primary_metric"]
     lv = [r["level"] for r in res["levels"]]
     seeds = res["study"]["seeds"]
+    pre = res["preregistered"]
+    tr = res["study"]["training"]
+    n_lv = len(lv)
+    stats_ = next(iter(res["statistics"].values()))
+    code = res.get("code") or {}
     L = [f"# Study {res['study']['name']}: attention vs light level", "",
-         f"Dataset: `{res['dataset']}`. Primary metric: **{pm}**, in points (%). "
-         f"Seeds: {seeds} ({len(seeds)} per variant, paired: identical data order, augmentation and shared "
-         f"initial weights). Training: {_steps_text(res['study']['training']['steps'])} steps x batch "
-         f"{res['study']['training']['batch']}, width {res['study']['training']['width']}, nominal light only "
-         f"({res['study']['training']['split']}). Reference level: {res['reference_level']}.", "",
-         "CIs: mean over seeds with a 95% t-interval (n/a with one seed). Per-seed scene-bootstrap CIs and "
-         "McNemar tests are in `study.json` and the evaluator folders.", "",
-         "## Robustness curves", "", "![curves](study_curves.png)", "",
-         "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+         f"Dataset: `{res['dataset']}` ({stats_['n_targets']} targets in {stats_['n_scenes']} test scenes per level). "
+         f"Primary metric: **{pm}**, in points (%). Seeds: {seeds} ({len(seeds)} per variant, paired: identical data "
+         f"order, augmentation and shared initial weights). Training: {_steps_text(tr['steps'])} steps x batch "
+         f"{tr['batch']}, width {tr['width']}, nominal light only ({tr['split']}). Reference level: "
+         f"{res['reference_level']}. Code: lightlab {code.get('lightlab')}, commit {code.get('git_commit')}"
+         + (" (with uncommitted changes)" if code.get("git_dirty") else "") + ".", "",
+         "Statistics: every seed of a family is scored on the same test targets; intervals come from a crossed "
+         f"bootstrap ({res['study']['eval']['n_boot']} replicates) that resamples the seeds and, independently, the test "
+         "scenes, so they contain both training-seed and test-set variance. Level-wise intervals are Bonferroni-"
+         f"corrected over the {n_lv} levels (each is a {100 * (1 - stats_['alpha_levels']):.0f} % percentile interval); "
+         "level-wise p-values are Holm-corrected over the levels.", "",
+         "## Pre-registered comparisons", "",
+         f"Fixed in the study recipe before training (`eval.preregistered`): for every attention variant, the paired "
+         f"difference of {pm} at {res['reference_level']} and the differences of its drops "
+         + ", ".join(f"{c}" for c in sorted({c['contrast'] for c in pre['comparisons'] if '->' in c['contrast']}))
+         + f" (positive: the variant loses less). {pre['n_comparisons']} comparisons, Holm-corrected together at "
+         f"family-wise alpha {pre['alpha']}; 'adjusted CI' is the Bonferroni-simultaneous interval at "
+         f"{100 * (1 - pre['alpha_per_comparison_first_holm_step']):.1f} %.", "",
+         "| variant | comparison | difference (points) | 95% CI | adjusted CI | p | p (Holm) | result |",
+         "|---|---|---|---|---|---|---|---|"]
+    for c in pre["comparisons"]:
+        verdict = ("**significant**" if c["significant"] else "not significant")
+        L.append(f"| {c['family']}-{c['attention']} | {c['contrast']} | {_fmt(_num(c['value']))} | {_ci(c)[1:] or 'n/a'} | "
+                 f"{_ci(c, lo='ci_low_adjusted', hi='ci_high_adjusted')[1:] or 'n/a'} | {_p(c['p'])} | "
+                 f"{_p(c['p_holm'])} | {verdict} |")
+    L += ["", "## Power", "",
+          f"Minimum detectable paired effect (MDE) at {res['reference_level']} on {pm}: (z(1 - a/2) + z({pre['power']})) "
+          f"x SE, with a = {pre['alpha_per_comparison_first_holm_step']:.4f} (Holm's first step) and SE the crossed-"
+          "bootstrap SE of the difference. The seed-to-seed SD is that of the per-seed paired differences (test set "
+          "fixed); the test-set SE holds the seeds fixed and does not shrink with more seeds. Wanted MDE: "
+          f"{100 * pre['mde_target']:.1f} points.", "",
+          "| variant | seeds | seed SD | test-set SE | SE | MDE (points) | seeds for the wanted MDE |",
+          "|---|---|---|---|---|---|---|"]
+    for c in pre["comparisons"]:
+        pw = c.get("power")
+        if not pw:
+            continue
+        if pw["degenerate"]:
+            need, mde_s = f"n/a: {pm} does not vary (every seed and scene alike)", "n/a"
+        else:
+            mde_s = _fmt(pw["mde"], False)
+            if pw["seeds_needed"] is not None:
+                need = str(pw["seeds_needed"])
+            elif pw["test_scenes_factor_needed"] is not None:
+                need = f"none: the test set must grow {pw['test_scenes_factor_needed']:.1f}x"
+            else:
+                need = "none at this test set and seed count"
+        L.append(f"| {c['family']}-{c['attention']} | {pw['n_seeds']} | {_fmt(pw['sd_seed'], False)} | "
+                 f"{_fmt(pw['se_test'], False)} | {_fmt(pw['se'], False)} | {mde_s} | {need} |")
+    L += ["", "## Robustness curves", "", "![curves](study_curves.png)", "",
+          f"{pm}, mean over seeds [level-corrected CI]:", "",
+          "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
     for key, a in res["aggregate"].items():
-        cells = []
-        for l in lv:
-            e = a["levels"][l]
-            ci = "" if not np.isfinite(e["t_low"]) else f" [{_fmt(e['t_low'], False)}, {_fmt(e['t_high'], False)}]"
-            cells.append(f"{_fmt(e['mean'], False)}{ci}")
-        L.append(f"| {key} | " + " | ".join(cells) + " |")
-    L += ["", "## Paired differences vs the family's baseline (points, mean of per-seed differences, 95% t-CI)", "",
-          "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+        L.append(f"| {key} | " + " | ".join(f"{_val(a['levels'][l], True)}{_ci(a['levels'][l], False)}" for l in lv)
+                 + " |")
+    L += ["", f"## Paired differences vs the family's baseline per level ({pm}, points, level-corrected CI, "
+              "Holm p over levels)", "", "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
     verdicts = []
     for key, a in res["aggregate"].items():
         if a["attention"] == "none":
             continue
-        cells, helped, hurt = [], [], []
-        for l in lv:
-            d = a["levels"][l]["diff_vs_baseline"]
-            ci = "" if not np.isfinite(d["t_low"]) else f" [{_fmt(d['t_low'])}, {_fmt(d['t_high'])}]"
-            cells.append(f"{_fmt(d['mean'])}{ci}")
-            if np.isfinite(d["t_low"]) and d["t_low"] > 0:
-                helped.append(l)
-            if np.isfinite(d["t_high"]) and d["t_high"] < 0:
-                hurt.append(l)
-        L.append(f"| {key} | " + " | ".join(cells) + " |")
-        halves = [(a["levels"][l]["diff_vs_baseline"]["t_high"] - a["levels"][l]["diff_vs_baseline"]["t_low"]) / 2
-                  for l in lv]
-        halves = [h for h in halves if np.isfinite(h)]
-        res_note = (f" Resolution: the CI half-width is {100 * min(halves):.1f}-{100 * max(halves):.1f} points, so "
-                    f"smaller effects cannot be seen." if halves else "")
+        ds_ = [a["levels"][l]["diff_vs_baseline"] for l in lv]
+        L.append(f"| {key} | " + " | ".join(f"{_diff(d, True)} p {_p(d.get('p_holm_levels'))}" for d in ds_) + " |")
         base = res["aggregate"][f"{a['family']}-none"]
-        allv = [_num(r["value"]) for x in (a, base) for l in lv for r in x["levels"][l]["per_seed"]]
-        if allv and (max(allv) == min(allv)) and min(allv) in (0.0, 1.0):
-            verdicts.append(f"- **{key}**: {pm} is {min(allv):.0f} for every seed and level of both this variant and "
+        allv = [_num(x) for e in (a, base) for l in lv for x in e["levels"][l]["per_seed"]]
+        mine = [c for c in pre["comparisons"] if f"{c['family']}-{c['attention']}" == key]
+        if allv and max(allv) == min(allv) and min(allv) in (0.0, 1.0):
+            verdicts.append(f"- **{key}**: {pm} is {100 * min(allv):.0f} % for every seed and level of this variant and "
                             f"the baseline ({'floor' if min(allv) == 0 else 'ceiling'}): **the study cannot tell "
-                            f"whether it helped**; see the secondary metrics.")
+                            "whether it helped**; see the secondary metrics and the stage diagnostics.")
             continue
-        if len(seeds) < 2:
-            verdicts.append(f"- **{key}**: one seed only, so no seed-level CI: no claim is made.")
-        elif not helped and not hurt:
-            verdicts.append(f"- **{key}**: no level where the 95% CI of the paired difference excludes 0: "
-                            f"**it did not measurably help or hurt** with {len(seeds)} seeds." + res_note)
+        sig = [c for c in mine if c["significant"]]
+        pw = next((c["power"] for c in mine if c.get("power")), None)
+        mde_txt = (f" With {len(seeds)} seeds the MDE at {res['reference_level']} is {_fmt(pw['mde'], False)} points."
+                   if pw and pw.get("mde") is not None else "")
+        if not sig:
+            verdicts.append(f"- **{key}**: none of its pre-registered comparisons is significant after Holm's "
+                            f"correction: **no measurable effect** at this power." + mde_txt)
         else:
-            parts = []
-            if helped:
-                parts.append(f"helped at {', '.join(helped)}")
-            if hurt:
-                parts.append(f"hurt at {', '.join(hurt)}")
-            verdicts.append(f"- **{key}**: {' and '.join(parts)} (95% t-CI over {len(seeds)} seeds excludes 0); "
-                            f"no difference resolvable at the other levels. Uncorrected for multiple levels." + res_note)
+            parts = [f"{c['contrast']} {_fmt(_num(c['value']))} points (p Holm {_p(c['p_holm'])})" for c in sig]
+            verdicts.append(f"- **{key}**: significant after Holm's correction: " + "; ".join(parts) + "." + mde_txt)
     L += ["", "## Verdict", ""] + verdicts
-    L += ["", "Drops from the reference level (points, mean over seeds, 95% t-CI):", ""]
+    L += ["", f"Drops from the reference level ({pm}, points, mean over seeds, 95% CI; a negative drop is a loss):", ""]
     for key, a in res["aggregate"].items():
-        s = "; ".join(f"{k}: {_fmt(v['mean'])}" + ("" if not np.isfinite(v["t_low"]) else
-                      f" [{_fmt(v['t_low'])}, {_fmt(v['t_high'])}]") for k, v in a["drops"].items())
-        L.append(f"- {key}: {s}")
-    L += ["", "## Secondary metrics (mean over seeds; paired difference vs baseline with 95% t-CI)", ""]
+        L.append(f"- {key}: " + "; ".join(f"{k}: {_fmt(_num(v['value']))}{_ci(v)}" for k, v in a["drops"].items()))
+    L += ["", "## Secondary metrics (mean over seeds; paired difference vs baseline, level-corrected CI)", ""]
     for m, per_var in res.get("secondary", {}).items():
         unit = res.get("metric_units", {}).get(m, "")
         rate = unit == "fraction"
         L += [f"**{m}** ({'points' if rate else unit}; 'inf' medians mean more than half the targets were missed)", "",
-              "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+              "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
         for key, levels_ in per_var.items():
             cells = []
             for l in lv:
                 e = levels_[l]
-                val = _fmt(e["mean"], False) if rate else (f"{e['mean']:.1f}" if np.isfinite(e["mean"]) else "inf")
-                d = e.get("diff_vs_baseline")
-                if d is not None:
-                    if rate:
-                        ds_ = _fmt(d["mean"]) + ("" if not np.isfinite(d["t_low"]) else
-                                                 f" [{_fmt(d['t_low'])}, {_fmt(d['t_high'])}]")
-                    else:
-                        ds_ = (f"{d['mean']:+.1f}" if np.isfinite(d["mean"]) else "n/a") + (
-                            "" if not np.isfinite(d["t_low"]) else f" [{d['t_low']:+.1f}, {d['t_high']:+.1f}]")
-                    val += f" ({ds_})"
+                val = _val(e, rate)
+                if e.get("diff_vs_baseline") is not None:
+                    val += f" ({_diff(e['diff_vs_baseline'], rate)})"
                 cells.append(val)
             L.append(f"| {key} | " + " | ".join(cells) + " |")
         L.append("")
-    L += ["", "## Cost (measured in this run)", "",
-          f"Batch 1, {res['costs'][next(iter(res['costs']))]['threads']} threads, median of "
-          f"{res['costs'][next(iter(res['costs']))]['runs']} warm runs per stage; MACs count conv/linear "
-          "(+ attention elementwise FLOPs separately)." +
-          (f" {res['simam_inference']}." if res.get("simam_inference") else ""), "",
-          "| variant | params | MACs (M) | attn FLOPs (M) | latency per stage (ms) | total (ms) | train time (s, mean) |",
-          "|---|---|---|---|---|---|---|"]
-    for key, c in res["costs"].items():
-        st = ", ".join(f"{k} {v['latency_ms']:.2f}" for k, v in c["stages"].items())
-        L.append(f"| {key} | {c['params']} | {c['macs_total'] / 1e6:.1f} | {c['attn_flops_total'] / 1e6:.2f} | {st} | "
-                 f"{c['latency_ms_total']:.2f} | {c['train_time_s_mean']:.1f} |")
+    L += ["## Stage diagnostics", "",
+          "Detection, from each method's 6D estimates (`lightlab.eval.detection`): median error of the projected "
+          "box centre (px), median IoU of the model's projected boxes at the estimated and the true pose, and the "
+          "share of targets with IoU >= 0.5 (mean over seeds; a missed target counts IoU 0).", "",
+          "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
+    for key, per in res.get("detection", {}).items():
+        cells = []
+        for l in lv:
+            d = per.get(l)
+            if not d:
+                cells.append("n/a")
+                continue
+            cpx = "inf" if d["centre_px_median"] is None else f"{d['centre_px_median']:.1f} px"
+            cells.append(f"{cpx}, IoU {d['box_iou_median']:.2f}, {_fmt(d['box_iou_0.5'], False)} %")
+        L.append(f"| {key} | " + " | ".join(cells) + " |")
+    if res.get("selector"):
+        first = next(iter(next(iter(res["selector"].values())).values()), None)
+        chance = f"{100 * first['chance']:.1f} %" if first else "n/a"
+        L += ["", f"RGB selector: top-1 viewpoint accuracy on ground-truth crops (up to {first['n_targets'] if first else 0} "
+                  f"targets per level; chance {chance}), mean over seeds; and the median angle between the chosen "
+                  "and the true view.", "", "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
+        for key, per in res["selector"].items():
+            L.append(f"| {key} | " + " | ".join(
+                (f"{_fmt(per[l]['top1'], False)} %, {per[l]['chosen_view_angle_median_deg']:.0f} deg" if l in per else "n/a")
+                for l in lv) + " |")
+    if timing:
+        costs = timing["costs"]
+        c0 = costs[next(iter(costs))]
+        L += ["", "## Cost (measured in this run; `study_timing.json`)", "",
+              f"Batch 1, {c0['threads']} threads, median of {c0['runs']} warm runs per stage; MACs count conv/linear "
+              "(+ attention elementwise FLOPs separately)." +
+              (f" {res['simam_inference']}." if res.get("simam_inference") else ""), "",
+              "| variant | params | MACs (M) | attn FLOPs (M) | latency per stage (ms) | total (ms) | train time (s, mean) |",
+              "|---|---|---|---|---|---|---|"]
+        for key, c in costs.items():
+            st = ", ".join(f"{k} {v['latency_ms']:.2f}" for k, v in c["stages"].items())
+            L.append(f"| {key} | {c['params']} | {c['macs_total'] / 1e6:.1f} | {c['attn_flops_total'] / 1e6:.2f} | {st} | "
+                     f"{c['latency_ms_total']:.2f} | {c['train_time_s_mean']:.1f} |")
+        L += ["", f"Study wall time: {timing['wall_s'] / 60:.1f} min (this invocation; a resumed study counts only "
+                  "its own part)."]
     L += ["", "## Attention gates per level (mean over seeds and modules)", ""]
     for key, a in res["aggregate"].items():
         if a["attention"] == "none":
@@ -474,7 +644,7 @@ def render_report(res: dict) -> str:
             g = [m["mean"] for u in units for m in u["gates"].get(l, [])]
             row.append(f"{l} {np.mean(g):.3f}" if g else f"{l} n/a")
         L.append(f"- {key}: " + ", ".join(row))
-    n_ref = res["study"]["training"].get("refiner_steps", 0)
+    n_ref = tr.get("refiner_steps", 0)
     refiner = (f"RGB poses refined by Refiner-Lite ({n_ref} training steps)" if n_ref else
                "RGB poses not refined: Refiner-Lite was off (training.refiner_steps: 0)")
     L += ["", "## Scope", "",

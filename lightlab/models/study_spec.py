@@ -127,9 +127,10 @@ class PreregisteredSpec(_Strict):
     ``reference_level`` and the differences of the drops ``reference_level -> each of drops_to``.
     Their p-values are Holm-corrected together (the whole study is one family)."""
 
-    reference_level: str = Field("L3", description="level of the headline comparison (the training light)")
-    drops_to: list[str] = Field(default_factory=lambda: ["L1", "L5"],
-                                description="levels whose drop from the reference level is compared")
+    reference_level: str | None = Field(None, description="level of the headline comparison (default: the "
+                                        "dataset's reference level, the training light)")
+    drops_to: list[str] | None = Field(None, min_length=1, description="levels whose drop from the reference level "
+                                       "is compared (default: the darkest and the brightest)")
     alpha: float = Field(0.05, gt=0, lt=0.5, description="family-wise error rate of the pre-registered comparisons")
     power: float = Field(0.8, gt=0.5, lt=1, description="power at which the minimum detectable effect is stated")
     mde_target_points: float = Field(2.0, gt=0, description="wanted minimum detectable paired effect at the "
