@@ -157,6 +157,7 @@ def test_cli_study_bad_file_exits_2(tmp_path, capsys):
 def test_study_end_to_end_and_resume(toy, tmp_path):
     import json
 
+    from lightlab.errors import LightlabError
     from lightlab.models.study import run_study
 
     study = tmp_path / "study.yaml"  # the toy dataset lives outside the study's folder: allowed explicitly
@@ -188,6 +189,16 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
     assert any("resumed" in m for m in logs)
     assert (out / "study.json").read_bytes() == before  # a resumed study writes the same study.json
     assert json.loads(before)["primary_metric"] == "add_0.1d"
+    # a result folder without checkpoints (what gets committed) is re-scored to the same study.json
+    import shutil
+    kept = tmp_path / "kept"
+    shutil.copytree(out, kept, ignore=shutil.ignore_patterns("*.pt"))
+    (kept / "study.json").unlink()
+    run_study(study, kept, log=lambda m: None, allow_external_paths=True, score_only=True)
+    assert (kept / "study.json").read_bytes() == before
+    shutil.rmtree(kept / "results")
+    with pytest.raises(LightlabError, match="missing"):
+        run_study(study, kept, log=lambda m: None, allow_external_paths=True, score_only=True)
 
 
 def test_study_preregistered_level_must_exist(toy, tmp_path):

@@ -44,6 +44,10 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--allow-external-paths", action="store_true",
                    help="let the study name a dataset recipe or folder outside its own folder")
+    p.add_argument("--score-only", action="store_true",
+                   help="train and predict nothing: recompute the statistics and report from the results CSVs in "
+                        "OUT/results and the units' records (a committed result folder, without checkpoints)")
+    p.add_argument("--dataset", metavar="DIR", help="a rendered copy of the study's dataset, instead of OUT/dataset")
     p.set_defaults(func=cmd_study)
 
 
@@ -84,6 +88,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from lightlab.models.study import run_study
 
-    res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths)
+    res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths,
+                    score_only=args.score_only, dataset_dir=args.dataset)
     _log(f"report: {args.out}/study_report.md ({res['timing']['wall_s']:.0f} s)")
     return 0

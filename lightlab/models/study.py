@@ -60,10 +60,18 @@ def _study_file(study_path: Path, where: str, value: str, allow_external_paths: 
                             expected=e.expected, found=f"{value} -> {e.resolved}") from None
 
 
-def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_external_paths: bool = False) -> dict:
-    """Run (or resume) a study; returns the ``study.json`` content. The study file is
-    validated in full (metric names included) before anything is rendered. The dataset recipe
-    or folder it names must lie inside the study recipe's folder unless ``allow_external_paths``."""
+def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_external_paths: bool = False,
+              score_only: bool = False, dataset_dir: str | Path | None = None) -> dict:
+    """Run (or resume) a study; returns the ``study.json`` content plus ``timing``. The study
+    file is validated in full (metric names and pre-registered levels included) before anything
+    is rendered or trained. The dataset recipe or folder it names must lie inside the study
+    recipe's folder unless ``allow_external_paths``.
+
+    ``score_only``: train and predict nothing; recompute the statistics, diagnostics and report
+    from the results CSVs (and their ``.gates.json``) in ``out_dir/results`` and the units'
+    ``done.json`` / ``selector.json`` -- what a committed result folder keeps, without
+    checkpoints. ``dataset_dir``: a rendered copy of the study's dataset to use instead of
+    ``out_dir/dataset`` (the render is deterministic, so any copy gives the same numbers)."""
     study_path = Path(study_path)
     spec = load_study(study_path)
     out = Path(out_dir)
@@ -71,8 +79,17 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     t_start = time.perf_counter()
 
     # 1. dataset
-    if spec.dataset.dir:
+    if dataset_dir is not None:
+        ds_dir = Path(dataset_dir).resolve()
+        if not ds_dir.is_dir():
+            raise LightlabError("dataset folder does not exist", where="--dataset", expected="a rendered BOP dataset "
+                                "folder (the study's dataset)", found=str(ds_dir))
+    elif spec.dataset.dir:
         ds_dir = _study_file(study_path, "dataset.dir", spec.dataset.dir, allow_external_paths).resolve()
+    elif score_only and not (out / "dataset.done.json").is_file():
+        raise LightlabError("--score-only needs the study's rendered dataset", file=str(out / "dataset.done.json"),
+                            expected="a finished render in OUT/dataset, or --dataset DIR naming a rendered copy",
+                            found="no finished dataset render")
     else:
         ds_dir = out / "dataset"
         marker = out / "dataset.done.json"
@@ -100,7 +117,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     # 2. train + predict, resumable per unit (a unit = one (variant, seed))
     tr = spec.training
     todo = []
-    for v in spec.variants:
+    for v in spec.variants if not score_only else []:
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
             udir = out / "units" / name
@@ -134,14 +151,18 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
             udir = out / "units" / name
-            rec = read_json(udir / "done.json")
-            files = _predict_unit(name, udir, ds_dir, out / "results", list(zip(test_splits, levels)), tr.threads, log)
+            level_splits = list(zip(test_splits, levels))
+            if score_only:
+                rec, files = _scored_unit(name, udir, out / "results", level_splits)
+            else:
+                rec = read_json(udir / "done.json")
+                files = _predict_unit(name, udir, ds_dir, out / "results", level_splits, tr.threads, log)
             gates = {lv: read_json(str(f) + ".gates.json")["gates"] for f, lv in zip(files, levels)}
             units[name] = {"family": v.family, "attention": v.attention, "seed": seed, "files": files,
                            "gates": gates, **rec}
             if v.family == "rgb":
-                units[name]["selector"] = _selector_diagnostics(name, udir, ds_dir, list(zip(test_splits, levels)),
-                                                                tr.threads, log)
+                units[name]["selector"] = _selector_diagnostics(name, udir, ds_dir, level_splits, tr.threads, log,
+                                                                recompute=not score_only)
     log("training and prediction done")
 
     # 3. the evaluator's report per (family, seed), baseline = that family's 'none' of the seed
@@ -193,14 +214,16 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     # 5. cost table, measured here with one counter and one timer
     H, W = _frame_hw(ds, test_splits[0])
 
-    costs = measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
-                             threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
-                             n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
-                             refine_iters=tr.refine_iters, crop_px=tr.crop_px)
+    previous = read_json(out / "study_timing.json") if (out / "study_timing.json").is_file() else None
+    if score_only and previous and set(previous.get("costs", {})) == {f"{v.family}-{v.attention}" for v in spec.variants}:
+        costs = previous["costs"]  # the cost table measured when the study ran
+    else:
+        costs = _measure_costs(spec, ds, H, W, tr)
     for v in spec.variants:
-        tt = [units[method_name(v.family, v.attention, s)]["train_time_s"] +
-              (units[method_name(v.family, v.attention, s)].get("refiner_train_time_s") or 0.0) for s in spec.seeds]
-        costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(tt))
+        tt = [units[method_name(v.family, v.attention, s)].get("train_time_s") for s in spec.seeds]
+        rt = [units[method_name(v.family, v.attention, s)].get("refiner_train_time_s") or 0.0 for s in spec.seeds]
+        if all(t is not None for t in tt):
+            costs[f"{v.family}-{v.attention}"]["train_time_s_mean"] = float(np.mean(np.add(tt, rt)))
 
     result = {"study": spec.model_dump(), "dataset": _relative(ds_dir, out), "levels": some["levels"],
               "reference_level": ref_level, "primary_metric": pm, "aggregate": agg, "secondary": secondary,
@@ -275,6 +298,27 @@ def _preregistered_levels(spec, study_path: Path, level_ids: list[str], dataset_
     return ref, list(ends)
 
 
+def _measure_costs(spec, ds, H: int, W: int, tr) -> dict:
+    """The cost table: parameters, MACs and latency of every variant, measured here."""
+    return measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
+                            threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
+                            n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
+                            refine_iters=tr.refine_iters, crop_px=tr.crop_px)
+
+
+def _scored_unit(name: str, udir: Path, res_dir: Path, level_splits) -> tuple[dict, list[str]]:
+    """``--score-only``: a unit's record and results files, which must all be there."""
+    need = [udir / "done.json"] + [p for sp, lv in level_splits
+                                   for p in (res_dir / f"{name}_{DATASET_NAME}-test-{lv}.csv",
+                                             res_dir / f"{name}_{DATASET_NAME}-test-{lv}.csv.gates.json")]
+    missing = [str(p) for p in need if not p.is_file()]
+    if missing:
+        raise LightlabError("--score-only: a unit's files are missing", file=missing[0],
+                            expected="done.json and every level's results CSV with its .gates.json",
+                            found=f"{len(missing)} missing, e.g. {missing[0]}")
+    return read_json(udir / "done.json"), [str(p) for p in need[1::2]]
+
+
 def _seed_rows(evals: dict, v, seeds: list[int], metric: str, level: str) -> list[dict]:
     """The evaluator's per-seed values with their scene-bootstrap CIs (one seed each)."""
     rows = []
@@ -290,12 +334,15 @@ def _seed_rows(evals: dict, v, seeds: list[int], metric: str, level: str) -> lis
 
 
 def _selector_diagnostics(name: str, udir: Path, ds_dir, level_splits, threads: int, log=None,
-                          max_targets: int = 200) -> dict:
+                          max_targets: int = 200, recompute: bool = True) -> dict | None:
     """RGB: the selector's top-1 viewpoint accuracy on ground-truth crops per test level
-    (``units/<name>/selector.json``, redone when ``model.pt`` changes)."""
+    (``units/<name>/selector.json``, redone when ``model.pt`` changes). ``recompute=False``
+    (score-only) returns the stored record as it is, or ``None``."""
     model_path = Path(udir) / "model.pt"
-    sha = file_sha256(model_path)
     path = Path(udir) / "selector.json"
+    if not recompute:
+        return read_json(path)["levels"] if path.is_file() else None
+    sha = file_sha256(model_path)
     if path.is_file():
         rec = read_json(path)
         if rec.get("checkpoint_sha256") == sha:
