@@ -201,6 +201,26 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
         run_study(study, kept, log=lambda m: None, allow_external_paths=True, score_only=True)
 
 
+@pytest.mark.slow
+def test_parallel_study_logs_per_unit_and_prints_status(toy, tmp_path):
+    """Two worker processes: each unit's output lands in logs/<unit>.log, and the study prints
+    one status line per finished unit (done / running / waiting, ETA), not the workers' lines."""
+    from lightlab.models.study import run_study
+
+    study = tmp_path / "study.yaml"
+    study.write_text(f"name: t\ndataset: {{dir: {toy}}}\nvariants:\n  - {{family: rgbd, attention: none}}\n"
+                     "seeds: [0, 1, 2]\ntraining: {width: XS, steps: 2, batch: 2, img_px: 64, n_points: 64, "
+                     "workers: 2}\neval: {n_boot: 100}\ncost: {runs: 50}\n")
+    logs = []
+    run_study(study, tmp_path / "out", log=logs.append, allow_external_paths=True)
+    for s in range(3):
+        text = (tmp_path / "out" / "logs" / f"rgbdnones{s}.log").read_text()
+        assert "=== unit started at epoch" in text and "training step 2/2" in text and "predicted test_L5" in text
+    status = [m for m in logs if m.startswith("units ")]
+    assert status and status[-1].startswith("units 3/3 done, 0 running, 0 waiting")
+    assert not any(m.startswith("[") and "training step" in m for m in logs)  # worker lines stay in the logs
+
+
 def test_study_preregistered_level_must_exist(toy, tmp_path):
     from lightlab.errors import LightlabError
     from lightlab.models.study import run_study

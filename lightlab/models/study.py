@@ -13,13 +13,15 @@ RGB selector's top-1 on ground-truth crops) -> cost table measured in this run -
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import multiprocessing as mp
 import os
+import re
 import subprocess
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -41,6 +43,7 @@ from lightlab.models.diagnostics import selector_top1
 from lightlab.models.study_stats import detection_summary, family_statistics, preregistered
 from lightlab.models.study_spec import DATASET_NAME, family_steps, load_study, method_name
 from lightlab.models.train import load_checkpoint, predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
+from lightlab.pipeline.progress import _duration
 from lightlab.pipeline.run import render_recipe
 
 
@@ -138,11 +141,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
     if todo:
         if tr.workers > 1 and len(todo) > 1:
-
-            log(f"training {len(todo)} units with {tr.workers} worker processes")
-            with ProcessPoolExecutor(max_workers=tr.workers, mp_context=mp.get_context("spawn")) as ex:
-                for name in ex.map(_train_unit, todo):
-                    log(f"[{name}] trained")
+            _run_units_parallel(todo, tr.workers, out / "logs", log)
         else:
             for item in todo:
                 _train_unit(item, log)
@@ -375,6 +374,94 @@ def _num(x) -> float:
     return math.nan if x is None else float(x)
 
 
+#: seconds between the status lines of a parallel study
+STATUS_S = 30.0
+_STEP_RE = re.compile(r"step (\d+)/(\d+)")
+_START_RE = re.compile(r"^=== unit started at epoch ([0-9.]+)")
+
+
+def _run_units_parallel(todo: list, workers: int, log_dir: Path, log) -> None:
+    """Train and predict ``todo`` units in ``workers`` processes. Each unit's output goes to
+    ``log_dir/<unit>.log``; the study prints one status line at most every :data:`STATUS_S`
+    seconds (units done / running / waiting, elapsed, ETA) and a line per finished unit. A
+    failed unit stops the study with its name and log file; finished units are kept (resume)."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log(f"training {len(todo)} units with {workers} worker processes; each unit's output: {log_dir}/<unit>.log")
+    t0 = time.perf_counter()
+    finished: dict[str, float] = {}  # unit -> seconds from its first log line to done
+    family = {item[0]: item[1].family for item in todo}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+        futures = {ex.submit(_train_unit_logged, (*item, str(log_dir / f"{item[0]}.log"))): item[0] for item in todo}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=STATUS_S, return_when=FIRST_COMPLETED)
+            for fut in done:
+                name = futures[fut]
+                try:
+                    finished[name] = fut.result()
+                except Exception as e:
+                    for other in pending:
+                        other.cancel()
+                    raise LightlabError("a study unit failed", file=str(log_dir / f"{name}.log"), where=name,
+                                        expected="the unit to train and predict",
+                                        found=f"{type(e).__name__}: {str(e).strip()[:300]}") from e
+                log(f"[{name}] done in {_duration(finished[name])}")
+            log(_status_line(todo, finished, family, log_dir, workers, time.perf_counter() - t0))
+
+
+def _status_line(todo: list, finished: dict[str, float], family: dict[str, str], log_dir: Path, workers: int,
+                 elapsed_s: float) -> str:
+    """``units 7/30 done, 2 running, 21 waiting, elapsed 12:03, ETA ~41:00 | unit: last line``.
+    ETA: each waiting unit costs the mean time of its family's finished units (else the
+    running ones' step rate, else the other families' mean), spread over the workers."""
+    now = time.time()
+    running, waiting, remaining = [], [], 0.0
+    mean = {f: float(np.mean([t for n, t in finished.items() if family[n] == f]))
+            for f in set(family.values()) if any(family[n] == f for n in finished)}
+    for name, *_ in todo:
+        if name in finished:
+            continue
+        path = log_dir / f"{name}.log"
+        if path.is_file():
+            text = path.read_text(errors="replace").strip().splitlines()
+            last = text[-1] if text else ""
+            starts = [float(m.group(1)) for ln in text if (m := _START_RE.match(ln))]
+            spent = max(0.0, now - starts[-1]) if starts else 0.0
+            m = _STEP_RE.search(last)
+            guess = mean.get(family[name]) or (spent * int(m.group(2)) / max(1, int(m.group(1))) if m else None)
+            remaining += max(0.0, (guess or spent) - spent)
+            running.append(f"{name}: {last.split(' ', 1)[-1][:70]}")
+        else:
+            waiting.append(name)
+    fallback = float(np.mean(list(mean.values()))) if mean else None
+    rough = False
+    for name in waiting:
+        cost = mean.get(family[name])
+        if cost is None:
+            cost, rough = fallback, True
+        if cost is None:
+            return (f"units {len(finished)}/{len(todo)} done, {len(running)} running, {len(waiting)} waiting, "
+                    f"elapsed {_duration(elapsed_s)}, ETA ?" + "".join(f" | {r}" for r in running))
+        remaining += cost
+    eta = remaining / max(1, workers)
+    return (f"units {len(finished)}/{len(todo)} done, {len(running)} running, {len(waiting)} waiting, "
+            f"elapsed {_duration(elapsed_s)}, ETA {'~' if rough else ''}{_duration(eta)}"
+            + "".join(f" | {r}" for r in running))
+
+
+def _train_unit_logged(item) -> float:
+    """:func:`_train_unit` in a worker process, its output (and stray prints) in the unit's log
+    file; returns the unit's seconds."""
+    *unit, log_path = item
+    t0 = time.perf_counter()
+    with open(log_path, "a", encoding="utf-8", buffering=1) as fh, \
+            contextlib.redirect_stdout(fh), contextlib.redirect_stderr(fh):
+        # a resumed unit appends to its log; the status line times it from its last start
+        fh.write(f"=== unit started at epoch {time.time():.1f} ({time.strftime('%Y-%m-%d %H:%M:%S')})\n")
+        _train_unit(tuple(unit), lambda m: fh.write(f"{time.strftime('%H:%M:%S')} {m}\n"))
+    return time.perf_counter() - t0
+
+
 def _refiner_state(steps, iters) -> tuple:
     """(refiner steps, test iterations) as compared on resume; (0, None) without a refiner
     (records written before the refiner existed have neither key)."""
@@ -485,19 +572,25 @@ def _plot(res: dict, path: Path) -> None:
                 hi = np.array([_num(levels_[l]["ci_high"]) for l in lv], float)
                 col = {"none": "C0", "eca": "C1", "simam": "C2"}[att]
                 ax.plot(x, 100 * m, marker="o", label=att, color=col)
-                if np.all(np.isfinite(lo)):
-                    ax.fill_between(x, 100 * lo, 100 * hi, alpha=0.2, color=col)
-            ax.set_xticks(x, lv)
+                if np.all(np.isfinite(lo)):  # a rate's interval cannot leave [0, 100] %
+                    ax.fill_between(x, np.clip(100 * lo, 0, 100), np.clip(100 * hi, 0, 100), alpha=0.2, color=col)
+            ax.set_xticks(x, [f"{l}\n{_lux_text(r.get('lux'))}" for l, r in zip(lv, res["levels"])])
             ax.set_ylim(-2, 102)
             ax.set_xlabel("light level (EV100 spacing)" if x is ev else "light level")
             ax.set_ylabel(f"{metric} (%)")
-            ax.set_title(f"{fam}: {metric}, mean over seeds, seed x scene bootstrap CI", fontsize=9)
+            ax.set_title(f"{fam}: {metric}, mean over seeds, level-corrected seed x scene CI", fontsize=9)
             ax.legend(fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     atomic_write_bytes(path, buf.getvalue())
+
+
+def _lux_text(lux) -> str:
+    if lux is None:
+        return ""
+    return f"{lux:.3g} lx" if lux < 1000 else f"{lux / 1000:.3g} klx"
 
 
 def _steps_text(steps) -> str:
