@@ -1,6 +1,8 @@
 """Training determinism, loss decrease, prediction CSV and CLI/study validation on a tiny
 synthetic BOP dataset (XS width, 64 px images)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -180,6 +182,9 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
     report = (out / "study_report.md").read_text()
     assert "## Pre-registered comparisons" in report and "## Power" in report and "## Stage diagnostics" in report
     mtime = (out / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns
+    from lightlab.models.train import read_checkpoint
+    rel = read_checkpoint(out / "units" / "rgbdnones0" / "model.pt")["config"]["dataset"]
+    assert not Path(rel).is_absolute() and (out / "units" / "rgbdnones0" / rel).resolve() == Path(toy).resolve()
     before = (out / "study.json").read_bytes()
     assert b"wall_s" not in before and b"latency_ms" not in before  # timings live in study_timing.json
     assert "latency_ms_total" in json.loads((out / "study_timing.json").read_text())["costs"]["rgbd-none"]

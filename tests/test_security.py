@@ -355,21 +355,23 @@ def test_limit_must_be_positive(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_full_disk_is_exit_2_with_the_file_named(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("code, text, remedy", [("ENOSPC", "No space left on device", "free disk space"),
+                                                ("EROFS", "Read-only file system", "a writable output folder")])
+def test_full_or_read_only_disk_is_exit_2_with_the_file_named(tmp_path, monkeypatch, capsys, code, text, remedy):
     import errno
 
     real_replace = os.replace
 
-    def full(src, dst):
+    def failing(src, dst):
         if str(dst).endswith("state.json"):
-            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+            raise OSError(getattr(errno, code), text, str(dst))
         return real_replace(src, dst)
 
-    monkeypatch.setattr(os, "replace", full)
+    monkeypatch.setattr(os, "replace", failing)
     recipe = write_recipe(tmp_path, tiny_recipe())
     assert main(["render", str(recipe), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert "No space left on device" in err and "state.json" in err and "Traceback" not in err
+    assert text in err and "state.json" in err and remedy in err and "Traceback" not in err
     assert not (tmp_path / "o" / STATE_DIR / "state.json").exists()
 
 

@@ -495,7 +495,7 @@ def _train_unit(item, log=None) -> str:
     if not ((udir / "done.json").is_file() and (udir / "model.pt").is_file()):
         log(f"[{name}] training {cfg.steps} steps x {cfg.batch}")
         ck = train(replace(cfg, refiner_steps=0), progress=progress_for("training", cfg.steps))
-        save_checkpoint(ck, udir / "model.pt")
+        save_checkpoint(_portable(ck, udir), udir / "model.pt")
         rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
                "loss_first10": float(np.mean(ck["losses"][:10])), "loss_last10": float(np.mean(ck["losses"][-10:])),
                "versions": ck["versions"], "steps": cfg.steps, "refiner_steps": 0}
@@ -514,7 +514,7 @@ def _train_unit(item, log=None) -> str:
             n0 = len(base_ck["losses"])
             ck = refine_checkpoint(base_ck, cfg.refiner_steps, cfg.refine_iters, cfg.threads,
                                    progress=progress_for("refiner", cfg.refiner_steps, n0), dataset=cfg.dataset)
-            save_checkpoint(ck, udir / "model.pt")
+            save_checkpoint(_portable(ck, udir), udir / "model.pt")
             rec.update({"refiner_train_time_s": ck["refiner_train_time_s"],
                         "refiner_loss_first10": float(np.mean(ck["losses"][n0:n0 + 10])),
                         "refiner_loss_last10": float(np.mean(ck["losses"][-10:]))})
@@ -523,6 +523,14 @@ def _train_unit(item, log=None) -> str:
         atomic_write_json(udir / "done.json", rec, pretty=True)
     _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads, log)
     return name
+
+
+def _portable(ck: dict, udir: Path) -> dict:
+    """The checkpoint with its training dataset recorded relative to the unit folder, so the
+    bytes do not depend on the working directory or where the study folder lies (the study
+    always passes the dataset explicitly when it uses a checkpoint)."""
+    return {**ck, "config": {**ck["config"], "dataset": os.path.relpath(Path(ck["config"]["dataset"]).resolve(),
+                                                                         Path(udir).resolve())}}
 
 
 def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads, log=None) -> list[str]:
