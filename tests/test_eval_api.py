@@ -9,7 +9,7 @@ import pytest
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import LightlabError, ResultsFileError
-from lightlab.eval.api import METRICS, evaluate, level_table
+from lightlab.eval.api import METRICS, VSD_METRICS, evaluate, level_table
 from lightlab.eval.cli import register
 from lightlab.eval.gt_results import results_from_gt
 from lightlab.testing.eval_data import write_synthetic_dataset
@@ -76,8 +76,10 @@ def test_output_files(setup):
     with open(out / "robustness.csv") as fh:
         rows = list(csv.reader(fh))
     assert rows[0] == ["method", "level", "metric", "value", "ci_low", "ci_high", "n"]
-    assert len(rows) == 1 + 2 * 2 * len(METRICS)
-    assert {r[2] for r in rows[1:]} == set(METRICS)
+    # The default list: every metric but VSD's, which is opt-in (this dataset has no depth images).
+    default = [m for m in METRICS if m not in VSD_METRICS]
+    assert len(rows) == 1 + 2 * 2 * len(default)
+    assert {r[2] for r in rows[1:]} == set(default)
     vals = [float(r[3]) for r in rows[1:] if METRICS[r[2]].kind != "median"]
     assert all(0.0 <= v <= 1.0 for v in vals)
     js = json.loads((out / "robustness.json").read_text())

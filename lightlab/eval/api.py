@@ -21,6 +21,7 @@ from lightlab.errors import DatasetError, LightlabError, ResultsFileError
 from lightlab.eval import metrics as M
 from lightlab.eval import report as R
 from lightlab.eval import stats as S
+from lightlab.eval import vsd as V
 from lightlab.eval.matching import ModelData, SplitErrors, evaluate_split, split_units
 from lightlab.io.atomic import read_json
 from lightlab.lighting.photometry import default_ladder, ev100_from_lux
@@ -59,14 +60,20 @@ METRICS: dict[str, MetricDef] = {m.name: m for m in [
     MetricDef("mssd_ar", "mean", "fraction", "BOP AR_MSSD: mean recall over 0.05..0.50 d"),
     MetricDef("mspd_ar", "mean", "fraction", "BOP AR_MSPD: mean recall over 5..50 px x (w/640)"),
     MetricDef("ar_mssd_mspd", "mean", "fraction", "(AR_MSSD + AR_MSPD) / 2 -- BOP AR without VSD"),
+    MetricDef("vsd_ar", "mean", "fraction", "BOP AR_VSD: mean recall e_vsd < 0.05..0.50 over tau 0.05..0.50 d "
+                                            "(delta 15 mm, bop19 visibility)"),
+    MetricDef("ar", "mean", "fraction", "BOP AR = (AR_VSD + AR_MSSD + AR_MSPD) / 3"),
     MetricDef("re_median_deg", "median", "deg", "median rotation error (inf = missed)"),
     MetricDef("te_median_mm", "median", "mm", "median translation error (inf = missed)"),
 ]}
 PRIMARY_METRIC = "add_0.1d"
+#: Metrics that need VSD (a depth render per estimate): computed only when asked for.
+VSD_METRICS = ("vsd_ar", "ar")
 
 
 def unit_values(se: SplitErrors) -> dict[str, np.ndarray]:
-    """Per-unit values of every metric in :data:`METRICS` (binary as 0/1 floats)."""
+    """Per-unit values of every metric in :data:`METRICS` (binary as 0/1 floats); those of
+    :data:`VSD_METRICS` only when ``se.vsd`` holds e_vsd."""
     e = se.errors
     d = se.diameter_mm
     out = {
@@ -87,6 +94,9 @@ def unit_values(se: SplitErrors) -> dict[str, np.ndarray]:
         "te_median_mm": e["te"],
     }
     out["ar_mssd_mspd"] = (out["mssd_ar"] + out["mspd_ar"]) / 2.0
+    if se.vsd is not None:
+        out["vsd_ar"] = V.vsd_ar_per_target(se.vsd, V.VSD_THETAS)
+        out["ar"] = (out["vsd_ar"] + out["mssd_ar"] + out["mspd_ar"]) / 3.0
     return out
 
 
@@ -261,6 +271,41 @@ def parse_results(ds: BopDataset, results_files: list[str], names: list[str] | N
 
 
 # ------------------------------------------------------------------------- score
+def select_metrics(metrics: list[str] | None, vsd: bool | None) -> tuple[list[str], bool]:
+    """The metric names to report and whether VSD is computed.
+
+    ``vsd`` None: VSD is computed when ``metrics`` names one of :data:`VSD_METRICS`; True: always
+    (the default list then holds them); False: never (naming them is an error). ``metrics``
+    None: every metric of :data:`METRICS`, less :data:`VSD_METRICS` without VSD."""
+    for m in metrics or ():
+        if m not in METRICS:
+            raise LightlabError("unknown metric", where="metrics", expected=", ".join(METRICS), found=m)
+    asked = [m for m in metrics or () if m in VSD_METRICS]
+    if vsd is False and asked:
+        raise LightlabError("these metrics need VSD, which is switched off", where="metrics",
+                            expected="--vsd (vsd=True), or metrics without " + ", ".join(VSD_METRICS),
+                            found=", ".join(asked))
+    on = bool(vsd) or bool(asked)
+    if metrics:
+        return list(metrics), on
+    return [m for m in METRICS if on or m not in VSD_METRICS], on
+
+
+def vsd_settings(scorer: V.VsdScorer | None) -> dict:
+    """``settings`` entries of the report that describe VSD (counts only, so that the report
+    stays a function of its inputs; :attr:`V.VsdScorer.seconds` holds the time)."""
+    if scorer is None:
+        return {"vsd": "not computed (opt-in: --vsd): ar_mssd_mspd = (AR_MSSD + AR_MSPD) / 2 is reported "
+                       "instead of BOP AR"}
+    return {
+        "vsd": (f"BOP19 VSD: delta {V.VSD_DELTA_MM:g} mm, tau {V.VSD_TAUS_REL[0]:.2f}..{V.VSD_TAUS_REL[-1]:.2f} x "
+                f"diameter, theta {V.VSD_THETAS[0]:.2f}..{V.VSD_THETAS[-1]:.2f}, visib_mode bop19, step cost; "
+                f"model distance ray cast at OpenCV pixel centres (Mitsuba {scorer.caster.variant}) against "
+                "depth/ x depth_scale; matched per tau; ar = (AR_VSD + AR_MSSD + AR_MSPD) / 3 is BOP AR"),
+        "vsd_pairs": scorer.n_pairs, "vsd_pairs_no_overlap": scorer.n_skipped, "vsd_renders": scorer.n_rendered,
+    }
+
+
 @dataclass
 class Scores:
     """Per-unit metric values of every method and level, on the shared GT units."""
@@ -269,16 +314,20 @@ class Scores:
     ref_units: dict  # the GT units of the first scored level (identical across levels)
     values: dict[str, dict[str, dict[str, np.ndarray]]]  # method -> split -> metric -> (U,)
     n_estimates: dict[str, dict[str, int]]  # method -> split -> estimates used
+    vsd: V.VsdScorer | None = None  # its counters hold VSD's cost; None when VSD was not computed
 
     @property
     def n_units(self) -> int:
         return len(self.ref_units["scene_id"])
 
 
-def score_methods(ds: BopDataset, by_method: dict[str, dict[str, Results]], level_splits: list[str]) -> Scores:
-    """Match every results file to the GT and compute per-unit values of every metric."""
+def score_methods(ds: BopDataset, by_method: dict[str, dict[str, Results]], level_splits: list[str],
+                  vsd: bool = False) -> Scores:
+    """Match every results file to the GT and compute per-unit values of every metric (with
+    ``vsd``, also VSD's: the model is ray cast at each candidate estimate and GT pose)."""
     minfo = ds.models_info("eval")
     models = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP) for o, info in minfo.items()}
+    scorer = V.VsdScorer(ds, {o: md.diameter_mm for o, md in models.items()}) if vsd else None
     units = {sp: split_units(ds, sp) for sp in level_splits if any(sp in v for v in by_method.values())}
     ref_units = next(iter(units.values()))
     for sp, u in units.items():
@@ -291,10 +340,10 @@ def score_methods(ds: BopDataset, by_method: dict[str, dict[str, Results]], leve
     for m, per in by_method.items():
         values[m], n_est[m] = {}, {}
         for sp, res in per.items():
-            se = evaluate_split(ds, sp, res, models, units[sp])
+            se = evaluate_split(ds, sp, res, models, units[sp], vsd=scorer)
             values[m][sp] = unit_values(se)
             n_est[m][sp] = se.n_estimates_used
-    return Scores(models, ref_units, values, n_est)
+    return Scores(models, ref_units, values, n_est, scorer)
 
 
 # ------------------------------------------------------------------------- bootstrap
@@ -479,7 +528,8 @@ def _lightlab_version() -> str | None:
 
 def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | None = None,
              baseline: str | None = None, n_boot: int = S.DEFAULT_B, boot_seed: int = 0,
-             metrics: list[str] | None = None, plots: bool = True, condition: str | None = None) -> dict:
+             metrics: list[str] | None = None, plots: bool = True, condition: str | None = None,
+             vsd: bool | None = None) -> dict:
     """Score BOP19 result CSVs and write the robustness report (see :func:`evaluate_condition`).
 
     A dataset rendered under several camera conditions (splits ``test_L3auto``,
@@ -491,7 +541,7 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
     conditions = dataset_conditions(ds)
     if not conditions or condition is not None:
         return evaluate_condition(dataset_dir, results_files, out_dir, names, baseline, n_boot, boot_seed, metrics,
-                                  plots, condition)
+                                  plots, condition, vsd)
     _check_results_args(results_files, names)
     given = [_csv_name(names[i] if names else Path(f).name) for i, f in enumerate(results_files)]
     per_condition: dict[str, list[int]] = {}
@@ -506,27 +556,27 @@ def evaluate(dataset_dir, results_files: list[str], out_dir, names: list[str] | 
     for cond in [c for c in conditions if c in per_condition]:
         idx = per_condition[cond]
         reports[cond] = evaluate_condition(dataset_dir, [results_files[i] for i in idx], Path(out_dir) / cond,
-                                           [given[i] for i in idx], baseline, n_boot, boot_seed, metrics, plots, cond)
+                                           [given[i] for i in idx], baseline, n_boot, boot_seed, metrics, plots, cond,
+                                           vsd)
     R.write_condition_index(reports, Path(out_dir))
     return {"conditions": reports}
 
 
 def evaluate_condition(dataset_dir, results_files: list[str], out_dir, names: list[str] | None = None,
                        baseline: str | None = None, n_boot: int = S.DEFAULT_B, boot_seed: int = 0,
-                       metrics: list[str] | None = None, plots: bool = True, condition: str | None = None) -> dict:
+                       metrics: list[str] | None = None, plots: bool = True, condition: str | None = None,
+                       vsd: bool | None = None) -> dict:
     """Score BOP19 result CSVs (one per method and light level) and write the robustness report.
 
     ``names[i]``, when given, replaces the file name of ``results_files[i]`` for the
     ``METHOD_DATASET-SPLIT-SPLITTYPE`` convention. ``baseline`` is a method name (default: the
     first method). Bootstrap: ``n_boot`` scene resamples from
     ``numpy.random.default_rng(boot_seed)``, shared by all methods, levels and metrics (so
-    every difference is paired). ``plots=False`` skips the PNGs. Returns the
+    every difference is paired). ``plots=False`` skips the PNGs. ``vsd``: compute VSD and BOP's
+    AR (``vsd_ar``, ``ar``; needs the ``depth/`` images; see :func:`select_metrics`). Returns the
     ``robustness.json`` content."""
     ds = BopDataset(dataset_dir)
-    metric_names = list(metrics) if metrics else list(METRICS)
-    for m in metric_names:
-        if m not in METRICS:
-            raise LightlabError("unknown metric", where="metrics", expected=", ".join(METRICS), found=m)
+    metric_names, vsd = select_metrics(metrics, vsd)
     _check_results_args(results_files, names)  # before the dataset's levels are read
     levels, ref_level = level_table(ds, condition)
     by_method = parse_results(ds, results_files, names, [r["split"] for r in levels])
@@ -536,7 +586,7 @@ def evaluate_condition(dataset_dir, results_files: list[str], out_dir, names: li
         raise LightlabError("baseline is not one of the methods", where="baseline",
                             expected=", ".join(methods), found=baseline)
 
-    scores = score_methods(ds, by_method, [r["split"] for r in levels])
+    scores = score_methods(ds, by_method, [r["split"] for r in levels], vsd=vsd)
     boot = bootstrap_metrics(scores, metric_names, n_boot, boot_seed)
     ref_idx = [r["level"] for r in levels].index(ref_level)
     report = {
@@ -562,7 +612,7 @@ def evaluate_condition(dataset_dir, results_files: list[str], out_dir, names: li
             "auc_convention": "exact", "auc_t_max_mm": AUC_T_MAX_MM, "max_sym_disc_step": MAX_SYM_DISC_STEP,
             "recall_thresholds": "strict <", "visib_min_targets": 0.1, "image_size_px": _image_size_px(ds),
             "mspd_normalisation": "x 640 / image width",
-            "vsd": "not computed: ar_mssd_mspd = (AR_MSSD + AR_MSPD) / 2 is reported instead of BOP AR",
+            **vsd_settings(scores.vsd),
             "matching": "per error type, greedy by score, top-k = inst_count, lowest error, threshold-free",
             "holm_family_vs_baseline": "non-baseline methods x levels x binary metrics",
             "holm_family_vs_reference": "per method: levels x binary metrics",

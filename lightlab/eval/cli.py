@@ -19,7 +19,12 @@ def register(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--baseline", default=None, help="method to compare against (default: the first)")
     p.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="bootstrap RNG seed (default 0)")
-    p.add_argument("--metrics", nargs="+", default=None, help="subset of metric names (default: all)")
+    p.add_argument("--metrics", nargs="+", default=None,
+                   help="subset of metric names (default: all; vsd_ar and ar only with VSD)")
+    p.add_argument("--vsd", action=argparse.BooleanOptionalAction, default=None,
+                   help="compute BOP19 VSD and BOP's AR = (AR_VSD + AR_MSSD + AR_MSPD) / 3 (metrics vsd_ar, ar): "
+                        "ray casts the model at every candidate estimate and GT pose against the depth/ images, "
+                        "a few ms per estimate (default: only when --metrics names vsd_ar or ar)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--condition", default=None,
                    help="with a dataset of several camera conditions: evaluate only this one (default: each "
@@ -35,16 +40,18 @@ def run(args: argparse.Namespace) -> int:
 
     rep = evaluate(args.dataset, args.results, args.out, names=args.name, baseline=args.baseline,
                    n_boot=args.n_boot, boot_seed=args.seed, metrics=args.metrics, plots=not args.no_plots,
-                   condition=args.condition)
+                   condition=args.condition, vsd=args.vsd)
     primary = "add_0.1d"
     per_condition = rep["conditions"] if "conditions" in rep else {None: rep}
     for cond, one in per_condition.items():
         for m, md in one["methods"].items():
-            cells = []
-            for lv, ld in md["levels"].items():
-                e = ld["metrics"].get(primary)
-                if e and e["value"] is not None:
-                    cells.append(f"{lv} {100 * e['value']:.1f}%")
-            print(f"{m}{f' [{cond}]' if cond else ''}: {primary} " + ", ".join(cells))
+            for name in (primary, "ar"):
+                cells = []
+                for lv, ld in md["levels"].items():
+                    e = ld["metrics"].get(name)
+                    if e and e["value"] is not None:
+                        cells.append(f"{lv} {100 * e['value']:.1f}%")
+                if cells:
+                    print(f"{m}{f' [{cond}]' if cond else ''}: {name} " + ", ".join(cells))
     print(f"report written to {args.out}")
     return 0

@@ -93,6 +93,8 @@ class SplitErrors:
     image_width_px: np.ndarray
     errors: dict[str, np.ndarray] = field(default_factory=dict)
     n_estimates_used: int = 0
+    #: e_vsd per unit and tau (U, T), 1 when no estimate matched; None when VSD was not computed
+    vsd: np.ndarray | None = None
 
 
 def _image_width(ds, split: str, scene_id: int, im_id: int, cache: dict) -> int:
@@ -283,12 +285,39 @@ def candidate_pairs(units: dict, results) -> tuple[dict, dict, np.ndarray, np.nd
     return tkey, kept, pair_e, pair_u
 
 
-def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None) -> SplitErrors:
+def match_vsd(units: dict, results, tkey: dict, kept: dict, pair_e: np.ndarray, pair_u: np.ndarray,
+              pair_vsd: np.ndarray) -> np.ndarray:
+    """Per-unit e_vsd (U, T) from the pairs' e_vsd ``pair_vsd`` (P, T): one greedy matching per
+    tau, as bop_toolkit scores each tau as its own error type; 1 where no estimate matched."""
+    U, T = len(units["obj_id"]), pair_vsd.shape[1]
+    out = np.ones((U, T))
+    lookup = {(int(e), int(u)): p for p, (e, u) in enumerate(zip(pair_e, pair_u))}
+    for key, order in kept.items():
+        us = tkey[key]
+        if len(us) == 1 and len(order) == 1:
+            out[us[0]] = pair_vsd[lookup[(int(order[0]), us[0])]]
+            continue
+        idx = np.array([[lookup[(int(e), u)] for u in us] for e in order])  # (E, G) pair indices
+        for ti in range(T):
+            m = greedy_match(results.score[order], pair_vsd[idx, ti], len(order))
+            for gi, ei in enumerate(m):
+                if ei >= 0:
+                    out[us[gi], ti] = pair_vsd[idx[ei, gi], ti]
+    return out
+
+
+def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None,
+                   vsd=None) -> SplitErrors:
     """Match one results file (:class:`~lightlab.bop.results.Results`) against ``split`` and
-    return the per-unit errors."""
+    return the per-unit errors. ``vsd``: a :class:`~lightlab.eval.vsd.VsdScorer` to add e_vsd
+    (computed only for the candidate pairs that matching looks at), or None."""
     units = units if units is not None else split_units(ds, split)
     U = len(units["obj_id"])
     tkey, kept, pair_e, pair_u = candidate_pairs(units, results)
+    vsd_units = None
+    if vsd is not None:
+        pair_vsd = vsd.pair_errors(split, units, results, pair_e, pair_u)
+        vsd_units = match_vsd(units, results, tkey, kept, pair_e, pair_u, pair_vsd)
     errs = {name: np.full(U, np.inf) for name in ERROR_TYPES}
     errs["re"] = np.full(U, np.inf)
     errs["re_sym"] = np.full(U, np.inf)  # symmetry-aware, taken from the same pair as re
@@ -325,4 +354,4 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
     return SplitErrors(split=split, scene_id=units["scene_id"].astype(np.int64), im_id=units["im_id"].astype(np.int64),
                        obj_id=units["obj_id"].astype(np.int64), gt_id=units["gt_id"].astype(np.int64),
                        diameter_mm=diam, image_width_px=units["width"].astype(np.float64), errors=errs,
-                       n_estimates_used=int(sum(len(v) for v in kept.values())))
+                       n_estimates_used=int(sum(len(v) for v in kept.values())), vsd=vsd_units)

@@ -16,7 +16,8 @@ import numpy as np  # noqa: E402
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 CSV_COLUMNS = ("method", "level", "metric", "value", "ci_low", "ci_high", "n")
-PLOT_METRICS = ("add_0.1d", "ad_0.1d", "adds_0.1d", "prj_5", "ad_auc_10cm", "mssd_ar", "mspd_ar", "ar_mssd_mspd")
+PLOT_METRICS = ("add_0.1d", "ad_0.1d", "adds_0.1d", "prj_5", "ad_auc_10cm", "mssd_ar", "mspd_ar", "ar_mssd_mspd",
+                "vsd_ar", "ar")
 
 
 MIN_SCENES_FOR_CI = 5  # with fewer scenes a scene bootstrap has too few distinct resamples to mean much
@@ -32,6 +33,14 @@ GLOSSARY = [
     "**relCE**: the same with the drops from each one's reference accuracy.",
     "**b / c** (McNemar): targets the baseline gets right and the method wrong / the reverse; **p_holm**: Holm-"
     "adjusted over the family named in the heading.",
+    "**mssd_ar / mspd_ar**: BOP's AR_MSSD (mean recall of MSSD < 0.05..0.50 x diameter) and AR_MSPD (MSPD < "
+    "5..50 px at 640 px width); **ar_mssd_mspd**: their mean, BOP's AR without VSD.",
+    "**vsd_ar**: BOP's AR_VSD, the mean over tau = 0.05..0.50 x diameter and theta = 0.05..0.50 of the recall "
+    "e_vsd(tau) < theta. e_vsd compares the visible surfaces of the model at the estimated and the GT pose (each "
+    "visible where it is within delta = 15 mm of the test depth image, or where that has no depth): the share "
+    "of their union where only one is visible or their distances differ by >= tau; unmatched targets count "
+    "as e_vsd = 1. Present only when VSD is computed (`--vsd`).",
+    "**ar**: BOP's AR = (AR_VSD + AR_MSSD + AR_MSPD) / 3, as the BOP leaderboards rank (present with `--vsd`).",
 ]
 
 
@@ -75,7 +84,8 @@ def markdown(report: dict) -> str:
              f"Bootstrap: {st['n_boot']} scene resamples, seed {st['boot_seed']}, {st['ci']}. "
              f"Units: {st['n_units']} target instances in {st['n_scenes']} scenes. Image size {st['image_size_px']} px.",
              f"AUC convention: **{st['auc_convention']}** (t_max {st['auc_t_max_mm']:.0f} mm). "
-             f"VSD not computed: `ar_mssd_mspd` = (AR_MSSD + AR_MSPD)/2, not BOP AR. "
+             + (f"VSD computed ({st['vsd']}). " if "vsd_pairs" in st
+                else "VSD not computed: `ar_mssd_mspd` = (AR_MSSD + AR_MSPD)/2, not BOP AR. ") +
              "Recalls, ARs, AUCs and their intervals are in % everywhere in this report (fractions in "
              "robustness.csv/json); medians are in their units (mm, deg).", ""]
     if st["n_scenes"] < MIN_SCENES_FOR_CI:
@@ -123,13 +133,14 @@ def markdown(report: dict) -> str:
         c = report["covariates"][lv]
         lines.append(f"| {lv} | {_lux(c['achieved_lux_median'])} | {_fmt(c['clip_frac_median'])} | "
                      f"{_fmt(c['dark_frac_median'])} | {_fmt(c['dr_captured_stops_median'], False)} |")
-    lines += ["", "## Per object", "", "| method | level | obj | add_0.1d | ad_0.1d | mssd_ar | mspd_ar |",
-              "|---|---|---|---|---|---|---|"]
+    obj_cols = ("add_0.1d", "ad_0.1d", "mssd_ar", "mspd_ar") + tuple(k for k in ("vsd_ar", "ar")
+                                                                     if k in report["metrics"])
+    lines += ["", "## Per object", "", "| method | level | obj | " + " | ".join(obj_cols) + " |",
+              "|---" * (3 + len(obj_cols)) + "|"]
     for m, per in report["per_object"].items():
         for lv, objs in per.items():
             for obj, vals in objs.items():
-                lines.append(f"| {m} | {lv} | {obj} | " + " | ".join(_fmt(vals.get(k)) for k in
-                                                                     ("add_0.1d", "ad_0.1d", "mssd_ar", "mspd_ar")) + " |")
+                lines.append(f"| {m} | {lv} | {obj} | " + " | ".join(_fmt(vals.get(k)) for k in obj_cols) + " |")
     lines += ["", "## Glossary", ""] + [f"- {g}" for g in GLOSSARY]
     return "\n".join(lines) + "\n"
 

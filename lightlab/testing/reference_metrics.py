@@ -6,10 +6,16 @@ and per-metric passes for objects without symmetries.
 Used by ``tests/test_eval_speed.py`` (old vs new on random poses) and by
 ``tools/bench_eval.py`` (before/after timings measured in one run). Nothing in ``lightlab``
 outside :mod:`lightlab.testing` imports it.
+
+:func:`vsd_reference` is an oracle of another kind: BOP19's VSD written out pixel by pixel from
+its definition (Hodan et al. 2018; bop_toolkit ``pose_error.vsd``, ``visib_mode="bop19"``), in
+plain Python floats, independent of :mod:`lightlab.eval.vsd`'s vectorised masks
+(``tests/test_eval_vsd.py``).
 """
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -143,3 +149,38 @@ def reference_tree(pts_mm: np.ndarray) -> SimpleNamespace:
         hit = (pts_mm, SimpleNamespace(pts_mm=pts_mm, tree=cKDTree(np.asarray(pts_mm, dtype=np.float64))))
         _REFERENCE_TREES[key] = hit
     return hit[1]
+
+
+def vsd_reference(depth_est_mm, depth_gt_mm, depth_test_mm, K, diameter_mm: float, delta_mm: float,
+                  taus_rel) -> list[float]:
+    """BOP19 VSD (step cost, distances normalised by the diameter) of Z-depth images (mm, 0 = none)
+    of the model at the estimated pose, at the GT pose, and of the scene, with intrinsics ``K``
+    (px; pixel (u, v) looks along K^-1 [u, v, 1]). One pass over the pixels per tau."""
+    H, W = len(depth_test_mm), len(depth_test_mm[0])
+    fx, fy, cx, cy = float(K[0][0]), float(K[1][1]), float(K[0][2]), float(K[1][2])
+    pixels = []  # (visible at GT pose, visible at the estimate, |D^ - D| / diameter)
+    for v in range(H):
+        for u in range(W):
+            # depth -> distance from the camera centre along the pixel's ray
+            scale = math.sqrt(((u - cx) / fx) ** 2 + ((v - cy) / fy) ** 2 + 1.0)
+            d_e = float(depth_est_mm[v][u]) * scale
+            d_g = float(depth_gt_mm[v][u]) * scale
+            d_t = float(depth_test_mm[v][u]) * scale
+            # bop19: a model pixel is visible unless it lies more than delta behind the scene;
+            # where the scene has no depth it counts as visible
+            vis_g = d_g > 0 and (d_t == 0 or d_g - d_t <= delta_mm)
+            vis_e = d_e > 0 and (d_t == 0 or d_e - d_t <= delta_mm or vis_g)
+            if vis_g or vis_e:
+                pixels.append((vis_g, vis_e, abs(d_e - d_g) / diameter_mm))
+    if not pixels:
+        return [1.0 for _ in taus_rel]
+    out = []
+    for tau in taus_rel:
+        cost = 0
+        for vis_g, vis_e, dist in pixels:
+            if not (vis_g and vis_e):
+                cost += 1  # in the union only
+            elif dist >= tau:
+                cost += 1  # in both, but too far apart
+        out.append(cost / len(pixels))
+    return out

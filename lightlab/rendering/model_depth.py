@@ -1,0 +1,101 @@
+"""Distance images of one object model alone at a given pose, ray cast at OpenCV pixel centres.
+
+The evaluator's VSD (:mod:`lightlab.eval.vsd`) needs the model rendered at the estimated and
+at the GT pose (bop_toolkit renders it with OpenGL; here the same pixel-centre rays as the
+dataset's ground truth, :mod:`lightlab.rendering.raycast`). Each model is one Mitsuba scene
+in its own frame, in mm; a pose moves the rays (origin ``-R^T t``, direction ``R^T d``) rather
+than the mesh, so no scene is rebuilt per estimate. Only the rays inside the projected bounding
+box of the model's vertices are cast (a triangle projects inside the box of its vertices).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import mitsuba as mi
+import numpy as np
+
+from lightlab.errors import LightlabError
+from lightlab.rendering import frames
+from lightlab.rendering.backend import set_variant
+from lightlab.rendering.raycast import cast_rays, shape_table
+from lightlab.rendering.variants import resolve_variant
+
+
+@dataclass(frozen=True)
+class ModelDistance:
+    """Ray length (mm) from the camera centre to the model's first hit, inside ``window``.
+
+    ``window`` = (u0, u1, v0, v1): pixel columns u0..u1-1 and rows v0..v1-1 of the image;
+    ``dist_mm`` (v1 - v0, u1 - u0) float64, 0 = no hit. Outside the window there is no hit.
+    ``window`` None: the model projects off the image (``dist_mm`` is then (0, 0))."""
+
+    window: tuple[int, int, int, int] | None
+    dist_mm: np.ndarray
+
+    def full(self, width: int, height: int) -> np.ndarray:
+        """The whole (height, width) distance image, mm (0 = no hit)."""
+        out = np.zeros((height, width))
+        if self.window is not None:
+            u0, u1, v0, v1 = self.window
+            out[v0:v1, u0:u1] = self.dist_mm
+        return out
+
+
+class ModelDistanceCaster:
+    """Ray casts object models alone (no scene around them) in the camera of an image.
+
+    ``meshes_mm``: obj_id -> (vertices (V, 3) mm, faces (F, 3)) in the model frame.
+    ``variant``: a Mitsuba variant, or "auto" (:func:`~lightlab.rendering.variants.resolve_variant`)."""
+
+    def __init__(self, meshes_mm: Mapping[int, tuple[np.ndarray, np.ndarray]], variant: str = "auto"):
+        if variant == "auto":
+            variant = resolve_variant("auto").variant
+        set_variant(variant)
+        self.variant = variant
+        self._jit = not variant.startswith("scalar")
+        self._models: dict[int, tuple] = {}
+        for obj_id, (verts, faces) in sorted(meshes_mm.items()):
+            verts = np.asarray(verts, dtype=np.float64)
+            faces = np.asarray(faces, dtype=np.int64)
+            where = f"model obj_id={obj_id}"
+            if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) == 0 or faces.ndim != 2 \
+                    or faces.shape[1] != 3 or len(faces) == 0:
+                raise LightlabError("a model needs vertices (V, 3) and triangles (F, 3)", where=where,
+                                    expected="non-empty (V, 3) and (F, 3) arrays",
+                                    found=f"{verts.shape} and {faces.shape}")
+            if faces.min() < 0 or faces.max() >= len(verts):
+                raise LightlabError("face index out of range", where=where, expected=f"0..{len(verts) - 1}",
+                                    found=f"{faces.min()}..{faces.max()}")
+            key = f"model_{int(obj_id)}"
+            mesh = mi.Mesh(key, vertex_count=len(verts), face_count=len(faces), has_vertex_normals=False,
+                           has_vertex_texcoords=False)
+            p = mi.traverse(mesh)
+            p["vertex_positions"] = type(p["vertex_positions"])(verts.astype(np.float32).ravel())
+            p["faces"] = type(p["faces"])(faces.astype(np.uint32).ravel())
+            p.update()
+            scene = mi.load_dict({"type": "scene", key: mesh})
+            self._models[int(obj_id)] = (scene, shape_table(scene, {key: 0}, self._jit), verts)
+
+    def distance(self, obj_id: int, R_m2c: np.ndarray, t_m2c_mm: np.ndarray, K: np.ndarray,
+                 width: int, height: int) -> ModelDistance:
+        """Distance image (mm) of model ``obj_id`` posed by ``R_m2c`` (3, 3), ``t_m2c_mm`` (3,)
+        in a ``width`` x ``height`` camera with intrinsics ``K`` (px), OpenCV pixel centres."""
+        if int(obj_id) not in self._models:
+            raise LightlabError("no model for this object", where=f"obj_id {obj_id}",
+                                expected="one of " + ", ".join(map(str, sorted(self._models))), found=str(obj_id))
+        scene, table, verts = self._models[int(obj_id)]
+        R = np.asarray(R_m2c, dtype=np.float64).reshape(3, 3)
+        t = np.asarray(t_m2c_mm, dtype=np.float64).reshape(3)
+        K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+        # projected_bbox_px only applies R x + t and projects: any length unit works.
+        win = frames.projected_bbox_px(verts, K, width, height, R, t)
+        if win is None:
+            return ModelDistance(None, np.zeros((0, 0)))
+        # The camera seen from the model frame: the model's pose as the world-to-camera map.
+        dirs, origin = frames.pixel_rays_world_window(K, win, R, t)
+        ray_t, _ = cast_rays(scene, table, dirs, origin, self._jit)
+        u0, u1, v0, v1 = win
+        dist = np.where(np.isfinite(ray_t), ray_t, 0.0).reshape(v1 - v0, u1 - u0)
+        return ModelDistance(win, dist)
