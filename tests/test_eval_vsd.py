@@ -25,6 +25,7 @@ from lightlab.eval.gt_results import results_from_gt
 from lightlab.eval.matching import ModelData, candidate_pairs, evaluate_split, match_vsd, split_units
 from lightlab.io.atomic import atomic_write_text
 from lightlab.testing.bop_data import SyntheticImage, box_depth_mm, box_model, centred_K, make_box_dataset
+from lightlab.testing.depth_data import write_depth_images
 from lightlab.testing.eval_data import write_synthetic_dataset
 from lightlab.testing.reference_metrics import vsd_reference
 
@@ -267,3 +268,20 @@ def test_cli_flag_is_discoverable():
     assert "--vsd" in text and "--no-vsd" in text
     assert parser.parse_args(["eval", "--dataset", "d", "--results", "r", "--out", "o", "--vsd"]).vsd is True
     assert parser.parse_args(["eval", "--dataset", "d", "--results", "r", "--out", "o"]).vsd is None
+
+
+def test_symmetric_object_needs_no_symmetry_loop(tmp_path):
+    """A cylinder (64 sections) turned by 5 sections about its axis shows the same surface:
+    e_vsd = 0 though the rotation error is 28 deg; depth images come from
+    :func:`lightlab.testing.depth_data.write_depth_images`."""
+    root = write_synthetic_dataset(tmp_path / "cyl", np.random.default_rng(4), levels=(("L1", 10.0),), n_scenes=1,
+                                   n_images=2, objects=("cylinder",), width=160, height=120, detail=0)
+    assert write_depth_images(root) == 2
+    ds = BopDataset(root)
+    turn = Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * 5 / 64]).as_matrix()
+    rows = []
+    for im, gts in sorted(ds.scene_gt("test_L1", 0).items()):
+        rows.append((0, im, 1, gts[0]["cam_R_m2c"] @ turn, gts[0]["cam_t_m2c"]))
+    units, se, _ = _split_vsd(ds, "test_L1", _write_results(ds, "test_L1", tmp_path / "sym_cyl-test-L1.csv", rows))
+    assert np.all(se.errors["re"] > 27.0)
+    np.testing.assert_allclose(se.vsd, 0.0, atol=1e-12)

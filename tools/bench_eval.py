@@ -11,11 +11,15 @@ cylinder with a continuous symmetry, an ellipsoid), writes perturbed results fro
 2. times the whole :func:`lightlab.eval.api.evaluate` (matching, bootstrap, report) with
    each metric code (``--no-before`` skips the old one). Only the per-pair metric code
    (``pair_errors``) is swapped: the rest of ``evaluate`` is today's in both runs, so this
-   ratio leaves out the faster ``split_units``.
+   ratio leaves out the faster ``split_units``;
+3. VSD's cost (``--vsd-scenes``, 0 skips it) on a second, smaller dataset of the same objects
+   at 640 x 480 with depth images ray cast from its GT: the scorer's own time per (estimate, GT)
+   pair and per render, and ``evaluate`` with and without ``vsd=True``.
 
 Timings on a shared machine are pessimistic: compare the two columns of one run.
 
     python tools/bench_eval.py [--estimates 50000] [--levels 5] [--n-boot 2000] [--no-before]
+                               [--vsd-scenes 10] [--vsd-images 10] [--vsd-only]
 """
 
 from __future__ import annotations
@@ -37,6 +41,8 @@ from lightlab.eval.api import evaluate
 from lightlab.eval.gt_results import results_from_gt
 from lightlab.eval.matching import ModelData, candidate_pairs, pair_errors, split_units
 from lightlab.eval.report import plot_curves, plot_per_object
+from lightlab.eval.vsd import VsdScorer
+from lightlab.testing.depth_data import write_depth_images
 from lightlab.testing.eval_data import DEFAULT_LEVELS, write_synthetic_dataset
 from lightlab.testing.reference_metrics import pair_errors_reference
 
@@ -89,6 +95,45 @@ def per_metric_table(models: dict[int, ModelData], pairs: dict[str, np.ndarray])
     return tb, ta
 
 
+def bench_vsd(tmp: Path, n_scenes: int, n_images: int, n_boot: int) -> None:
+    """VSD's cost on a two-level 640 x 480 dataset of ``n_scenes`` x ``n_images`` images x 3 objects
+    with depth images; prints the scorer's time per pair and render and ``evaluate`` with and
+    without VSD (same files, same run)."""
+    rng = np.random.default_rng(1)
+    levels = DEFAULT_LEVELS[1:3]
+    t0 = time.perf_counter()
+    root = write_synthetic_dataset(tmp / "vsd", rng, levels=levels, n_scenes=n_scenes, n_images=n_images,
+                                   objects=("box", "cylinder", "sphere"), detail=4)
+    n_depth = write_depth_images(root)
+    ds = BopDataset(root)
+    splits = [f"test_{name}" for name, _ in levels]
+    files = [results_from_gt(ds, sp, tmp / "res-vsd", "bench", rng, rot_noise_deg=3.0 + 3 * li,
+                             trans_noise_mm=8.0, drop_frac=0.05) for li, sp in enumerate(splits)]
+    print(f"\nVSD setup: {time.perf_counter() - t0:.1f} s ({n_depth} depth images of 640 x 480 ray cast from GT)")
+    models = {o: ModelData.from_dataset(ds, o, i) for o, i in ds.models_info().items()}
+    scorer = VsdScorer(ds, {o: md.diameter_mm for o, md in models.items()})
+    build_s = scorer.seconds
+    n_est = 0
+    for f, sp in zip(files, splits):
+        res = read_results_csv(f, name=f.name, dataset=ds, split=sp)
+        se = matching.evaluate_split(ds, sp, res, models, split_units(ds, sp), vsd=scorer)
+        n_est += se.n_estimates_used
+    pair_s = scorer.seconds - build_s
+    print(f"VSD scorer ({scorer.caster.variant}): build {build_s:.2f} s; {scorer.n_pairs} (estimate, GT) pairs "
+          f"of {n_est} estimates, {scorer.n_rendered} renders, {scorer.n_skipped} pairs without sphere overlap: "
+          f"{pair_s:.2f} s = {1e3 * pair_s / max(1, scorer.n_pairs):.2f} ms per pair, "
+          f"{1e3 * pair_s / max(1, n_est):.2f} ms per estimate (depth PNG reads included)")
+    totals = {}
+    for label, vsd in (("without VSD", False), ("with VSD", True)):
+        t0 = time.perf_counter()
+        evaluate(root, [str(f) for f in files], tmp / f"report-vsd-{vsd}", n_boot=n_boot, plots=False, vsd=vsd)
+        totals[label] = time.perf_counter() - t0
+        print(f"evaluate {label} ({n_est} estimates, n_boot={n_boot}, no plots): {totals[label]:.2f} s = "
+              f"{1e3 * totals[label] / n_est:.2f} ms/estimate")
+    extra = totals["with VSD"] - totals["without VSD"]
+    print(f"VSD adds {extra:.2f} s = {1e3 * extra / n_est:.2f} ms per estimate to evaluate")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--estimates", type=int, default=50_000)
@@ -96,7 +141,14 @@ def main(argv=None) -> int:
     p.add_argument("--n-boot", type=int, default=2000)
     p.add_argument("--no-before", action="store_true",
                    help="skip the full evaluate() with the pre-issue-15 metric code (saves its minutes)")
+    p.add_argument("--vsd-scenes", type=int, default=10, help="scenes of the VSD dataset (0: skip VSD; default 10)")
+    p.add_argument("--vsd-images", type=int, default=10, help="images per scene of the VSD dataset (default 10)")
+    p.add_argument("--vsd-only", action="store_true", help="only the VSD part (3.)")
     a = p.parse_args(argv)
+    if a.vsd_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            bench_vsd(Path(tmp), a.vsd_scenes, a.vsd_images, a.n_boot)
+        return 0
     rng = np.random.default_rng(0)
     levels = DEFAULT_LEVELS[: a.levels]
     per_level = a.estimates // len(levels)
@@ -134,6 +186,8 @@ def main(argv=None) -> int:
         plot_curves(rep, tmp / "report-after")
         plot_per_object(rep, tmp / "report-after")
         print(f"plots: {time.perf_counter() - t0:.1f} s")
+        if a.vsd_scenes > 0:
+            bench_vsd(tmp, a.vsd_scenes, a.vsd_images, a.n_boot)
     return 0
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 
@@ -86,6 +87,7 @@ class ModelDistanceCaster:
             raise LightlabError("no model for this object", where=f"obj_id {obj_id}",
                                 expected="one of " + ", ".join(map(str, sorted(self._models))), found=str(obj_id))
         scene, table, verts = self._models[int(obj_id)]
+        set_variant(self.variant)  # another renderer in this process may have switched it
         R = np.asarray(R_m2c, dtype=np.float64).reshape(3, 3)
         t = np.asarray(t_m2c_mm, dtype=np.float64).reshape(3)
         K = np.asarray(K, dtype=np.float64).reshape(3, 3)
@@ -95,7 +97,22 @@ class ModelDistanceCaster:
             return ModelDistance(None, np.zeros((0, 0)))
         # The camera seen from the model frame: the model's pose as the world-to-camera map.
         dirs, origin = frames.pixel_rays_world_window(K, win, R, t)
-        ray_t, _ = cast_rays(scene, table, dirs, origin, self._jit)
+        ray_t = self._cast(scene, table, dirs, origin)
         u0, u1, v0, v1 = win
         dist = np.where(np.isfinite(ray_t), ray_t, 0.0).reshape(v1 - v0, u1 - u0)
         return ModelDistance(win, dist)
+
+    def _cast(self, scene, table, dirs: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """Ray length per ray (inf = miss) for unit directions ``dirs`` (N, 3) from ``origin``."""
+        if not self._jit:
+            return cast_rays(scene, table, dirs, origin, self._jit)[0]
+        # One shape: only the hit distance is read back, so one kernel runs. Reading several of
+        # raycast.cast_rays' outputs (validity, shape pointer, t) cost 2.4-10 ms per 2.7k-ray
+        # window instead of 0.65-0.85 ms (30 repeats, shared 2-core machine, llvm_ad_rgb).
+        o = mi.Point3f(*(dr.opaque(mi.Float, float(x)) for x in origin))
+        d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(dirs[:, i], dtype=np.float32)) for i in range(3)))
+        pi = scene.ray_intersect_preliminary(mi.Ray3f(o, d), coherent=True)
+        t = np.array(pi.t, dtype=np.float64).reshape(-1)
+        if t.size == 1 and len(dirs) > 1:
+            t = np.full(len(dirs), t[0])
+        return np.where(np.isfinite(t) & (t > 0), t, np.inf)

@@ -1,0 +1,52 @@
+"""Model-alone distance images (the renders of VSD) against the exact ray/box intersection of
+:mod:`lightlab.testing.bop_data` at the same OpenCV pixel centres.
+
+Tolerance: Mitsuba intersects in float32 with the mesh in mm, so distances agree to ~1e-4 mm at
+300-800 mm (1e-3 asserted); the silhouettes agree on every pixel (box edges do not pass through
+pixel centres in these poses)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from lightlab.bop.gt_info import dist_from_depth
+from lightlab.errors import LightlabError
+from lightlab.rendering.model_depth import ModelDistanceCaster
+from lightlab.testing.bop_data import _BOX_FACES, box_depth_mm, centred_K
+
+HALF_MM = np.array([20.0, 15.0, 25.0])
+
+
+def _box_mesh_mm():
+    bits = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=np.float64)
+    return (bits * 2.0 - 1.0) * HALF_MM, _BOX_FACES
+
+
+@pytest.mark.parametrize("variant,size", [("llvm_ad_rgb", (160, 120)), ("scalar_rgb", (24, 18))])
+def test_box_distance_matches_exact_raycast(variant, size):
+    W, H = size
+    caster = ModelDistanceCaster({7: _box_mesh_mm()}, variant)
+    K = centred_K(W, H, W * 0.9)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        R = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+        t = np.array([rng.uniform(-20, 20), rng.uniform(-15, 15), rng.uniform(250, 400)])
+        got = caster.distance(7, R, t, K, W, H)
+        assert got.window is not None and got.window != (0, W, 0, H)  # only the model's box is cast
+        full = got.full(W, H)
+        want = dist_from_depth(box_depth_mm(K, W, H, R, t, HALF_MM), K)
+        assert ((full > 0) == (want > 0)).all() and (want > 0).sum() >= 5
+        np.testing.assert_allclose(full[want > 0], want[want > 0], rtol=0, atol=1e-3)
+
+
+def test_off_image_and_errors():
+    caster = ModelDistanceCaster({7: _box_mesh_mm()}, "llvm_ad_rgb")
+    K = centred_K(64, 48, 60.0)
+    off = caster.distance(7, np.eye(3), np.array([5000.0, 0.0, 300.0]), K, 64, 48)
+    assert off.window is None and not off.full(64, 48).any()
+    with pytest.raises(LightlabError, match="no model"):
+        caster.distance(3, np.eye(3), np.array([0.0, 0.0, 300.0]), K, 64, 48)
+    with pytest.raises(LightlabError, match="face index"):
+        ModelDistanceCaster({1: (np.zeros((3, 3)), np.array([[0, 1, 5]]))}, "llvm_ad_rgb")
