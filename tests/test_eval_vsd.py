@@ -285,3 +285,13 @@ def test_symmetric_object_needs_no_symmetry_loop(tmp_path):
     units, se, _ = _split_vsd(ds, "test_L1", _write_results(ds, "test_L1", tmp_path / "sym_cyl-test-L1.csv", rows))
     assert np.all(se.errors["re"] > 27.0)
     np.testing.assert_allclose(se.vsd, 0.0, atol=1e-12)
+
+
+def test_window_distance_equals_full_image_conversion():
+    rng = np.random.default_rng(7)
+    depth = rng.uniform(0, 900, (30, 40)) * (rng.random((30, 40)) > 0.2)
+    K = centred_K(40, 30, 35.0)
+    full = dist_from_depth(depth, K)
+    for win in [(0, 40, 0, 30), (3, 17, 5, 29), (39, 40, 0, 1)]:
+        u0, u1, v0, v1 = win
+        np.testing.assert_allclose(V.dist_from_depth_window(depth, K, win), full[v0:v1, u0:u1], rtol=1e-15, atol=0)

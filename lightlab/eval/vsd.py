@@ -25,7 +25,6 @@ from collections.abc import Mapping
 import numpy as np
 
 from lightlab.bop import layout
-from lightlab.bop.gt_info import dist_from_depth
 from lightlab.errors import DatasetError
 from lightlab.io.atomic import read_json
 from lightlab.rendering.model_depth import ModelDistance, ModelDistanceCaster
@@ -35,6 +34,8 @@ VSD_TAUS_REL = np.arange(1, 11) * 0.05     # misalignment tolerance, x diameter
 VSD_THETAS = np.arange(1, 11) * 0.05       # correctness thresholds on e_vsd
 #: Bytes of GT-pose model renders kept across levels and methods (the levels share the geometry).
 GT_CACHE_BYTES = 512 * 2 ** 20
+#: Pairs whose renders are cast together (whole images; the renders of a block are held at once).
+PAIRS_PER_BLOCK = 512
 
 
 def visib_mask_gt(dist_test_mm: np.ndarray, dist_gt_mm: np.ndarray, delta_mm: float) -> np.ndarray:
@@ -97,6 +98,17 @@ def vsd_ar_per_target(errors: np.ndarray, thetas=VSD_THETAS) -> np.ndarray:
     return (e[..., None] < th).mean(axis=(-2, -1))
 
 
+def dist_from_depth_window(depth_mm: np.ndarray, K: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
+    """Distance along the pixel ray (mm) of the Z-depth ``depth_mm`` (H, W; mm, 0 = none) inside
+    ``window`` = (u0, u1, v0, v1): ``depth * sqrt(((u - cx)/fx)^2 + ((v - cy)/fy)^2 + 1)`` at integer
+    pixel centres, as :func:`lightlab.bop.gt_info.dist_from_depth` over the whole image."""
+    u0, u1, v0, v1 = window
+    K = np.asarray(K, dtype=np.float64)
+    xs = (np.arange(u0, u1, dtype=np.float64) - K[0, 2]) / K[0, 0]
+    ys = (np.arange(v0, v1, dtype=np.float64) - K[1, 2]) / K[1, 1]
+    return np.asarray(depth_mm, dtype=np.float64)[v0:v1, u0:u1] * np.sqrt(xs[None, :] ** 2 + ys[:, None] ** 2 + 1.0)
+
+
 def _union_window(a: ModelDistance, b: ModelDistance) -> tuple[int, int, int, int] | None:
     wins = [w for w in (a.window, b.window) if w is not None]
     if not wins:
@@ -137,7 +149,7 @@ class VsdScorer:
         self.seconds = time.perf_counter() - t0
         self.n_pairs = self.n_rendered = self.n_skipped = 0
 
-    def _test_dist(self, split: str, scene_id: int, im_id: int, K: np.ndarray) -> np.ndarray:
+    def _test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
         try:
             depth = self.ds.read_depth_mm(split, scene_id, im_id)
         except DatasetError as exc:
@@ -150,61 +162,87 @@ class VsdScorer:
                                file=str(self.ds.image_path(split, scene_id, im_id, "depth")),
                                expected=f"{self.image_size[0]} x {self.image_size[1]} px",
                                found=f"{depth.shape[1]} x {depth.shape[0]} px")
-        return dist_from_depth(depth, K)
+        return depth
 
-    def _gt_render(self, key: tuple, obj: int, R, t, K, w: int, h: int) -> ModelDistance:
-        hit = self._gt_cache.get(key)
-        if hit is not None:
-            return hit
-        md = self.caster.distance(obj, R, t, K, w, h)
-        self.n_rendered += 1
-        if self._gt_cache_bytes + md.dist_mm.nbytes <= GT_CACHE_BYTES:
-            self._gt_cache[key] = md
-            self._gt_cache_bytes += md.dist_mm.nbytes
-        return md
+    def _render_block(self, units: dict, results, pairs: list[int], pair_e, pair_u, gt_keys: dict,
+                      w: int, h: int) -> tuple[dict, dict]:
+        """Renders of every GT pose (not cached yet) and estimate of ``pairs``, cast together per
+        object. Returns ``({gt key: ModelDistance}, {estimate index: ModelDistance})``."""
+        gt_jobs: dict[int, dict] = {}
+        est_jobs: dict[int, dict] = {}
+        for p in pairs:
+            e, u = int(pair_e[p]), int(pair_u[p])
+            obj = int(units["obj_id"][u])
+            if gt_keys[p] not in self._gt_cache:
+                gt_jobs.setdefault(obj, {})[gt_keys[p]] = (units["R"][u], units["t"][u], units["K"][u])
+            est_jobs.setdefault(obj, {})[e] = (results.R[e], results.t_mm[e], units["K"][u])
+        gts: dict = {}
+        ests: dict = {}
+        for obj in sorted(set(gt_jobs) | set(est_jobs)):
+            g, q = gt_jobs.get(obj, {}), est_jobs.get(obj, {})
+            rendered = self.caster.distances(obj, list(g.values()) + list(q.values()), w, h)
+            self.n_rendered += len(rendered)
+            for key, md in zip(g, rendered[:len(g)]):
+                gts[key] = md
+                if self._gt_cache_bytes + md.dist_mm.nbytes <= GT_CACHE_BYTES:
+                    self._gt_cache[key] = md
+                    self._gt_cache_bytes += md.dist_mm.nbytes
+            ests.update(zip(q, rendered[len(g):]))
+        return gts, ests
 
     def pair_errors(self, split: str, units: dict, results, pair_e: np.ndarray, pair_u: np.ndarray) -> np.ndarray:
         """e_vsd per tau for the aligned pairs (estimate ``pair_e[p]`` of ``results``, unit
         ``pair_u[p]`` of :func:`~lightlab.eval.matching.split_units`): (P, T) float64.
 
-        Pairs are taken image by image, so one test depth image is held at a time; each
-        estimate is rendered once however many units it is paired with."""
+        Pairs are taken in blocks of whole images (about :data:`PAIRS_PER_BLOCK`): the block's
+        renders are cast together, then its depth images are read one at a time. Each estimate
+        is rendered once however many units it is paired with."""
         t0 = time.perf_counter()
         P = len(pair_e)
         out = np.ones((P, len(self.taus_rel)))
-        sc_all = units["scene_id"][pair_u]
-        im_all = units["im_id"][pair_u]
+        sc_all = units["scene_id"][pair_u].astype(np.int64)
+        im_all = units["im_id"][pair_u].astype(np.int64)
         order = np.lexsort((im_all, sc_all))
-        est_cache: dict[int, ModelDistance] = {}
-        current, dist_test = None, None
+        live, gt_keys = [], {}
         for p in order:
-            e, u = int(pair_e[p]), int(pair_u[p])
-            obj = int(units["obj_id"][u])
-            diam = self.diameters_mm[obj]
-            R_g, t_g, K = units["R"][u], units["t"][u], units["K"][u]
-            R_e, t_e = results.R[e], results.t_mm[e]
-            if not sphere_projections_overlap(0.5 * diam, t_e, t_g):
-                self.n_skipped += 1
+            u = int(pair_u[p])
+            diam = self.diameters_mm[int(units["obj_id"][u])]
+            if not sphere_projections_overlap(0.5 * diam, results.t_mm[int(pair_e[p])], units["t"][u]):
+                self.n_skipped += 1  # e_vsd = 1 without rendering, as bop_toolkit does
                 continue
-            sc, im = int(units["scene_id"][u]), int(units["im_id"][u])
-            if current != (sc, im):
-                current = (sc, im)
-                dist_test = self._test_dist(split, sc, im, K)
-                est_cache.clear()
-            h, w = dist_test.shape
+            live.append(int(p))
             # Keyed by the pose itself: levels share it, but nothing here has checked that.
-            key = (obj, R_g.tobytes(), t_g.tobytes(), K.tobytes(), w, h)
-            gt = self._gt_render(key, obj, R_g, t_g, K, w, h)
-            est = est_cache.get(e)
-            if est is None:
-                est = est_cache[e] = self.caster.distance(obj, R_e, t_e, K, w, h)
-                self.n_rendered += 1
-            win = _union_window(est, gt)
-            if win is None:
-                continue  # neither pose is in the image: e_vsd = 1
-            u0, u1, v0, v1 = win
-            out[p] = vsd_errors(_in_window(est, win), _in_window(gt, win), dist_test[v0:v1, u0:u1], diam,
-                                self.delta_mm, self.taus_rel)
+            gt_keys[int(p)] = (int(units["obj_id"][u]), units["R"][u].tobytes(), units["t"][u].tobytes(),
+                               units["K"][u].tobytes())
+        # Blocks of whole images.
+        blocks, cur = [], []
+        for i, p in enumerate(live):
+            cur.append(p)
+            nxt = live[i + 1] if i + 1 < len(live) else None
+            if nxt is None or (len(cur) >= PAIRS_PER_BLOCK and (sc_all[nxt], im_all[nxt]) != (sc_all[p], im_all[p])):
+                blocks.append(cur)
+                cur = []
+        for block in blocks:
+            if self.image_size is None:  # no camera.json: the first depth image gives the size
+                d0 = self._test_depth(split, int(sc_all[block[0]]), int(im_all[block[0]]))
+                self.image_size = (d0.shape[1], d0.shape[0])
+            w, h = self.image_size
+            gts, ests = self._render_block(units, results, block, pair_e, pair_u, gt_keys, w, h)
+            current, depth_test = None, None
+            for p in block:
+                e, u = int(pair_e[p]), int(pair_u[p])
+                if current != (sc_all[p], im_all[p]):
+                    current = (sc_all[p], im_all[p])
+                    depth_test = self._test_depth(split, int(current[0]), int(current[1]))
+                gt = self._gt_cache.get(gt_keys[p]) or gts[gt_keys[p]]
+                est = ests[e]
+                win = _union_window(est, gt)
+                if win is None:
+                    continue  # neither pose is in the image: e_vsd = 1
+                # Outside the union of the two renders no pixel is in either visible mask.
+                out[p] = vsd_errors(_in_window(est, win), _in_window(gt, win),
+                                    dist_from_depth_window(depth_test, units["K"][u], win),
+                                    self.diameters_mm[int(units["obj_id"][u])], self.delta_mm, self.taus_rel)
         self.n_pairs += P
         self.seconds += time.perf_counter() - t0
         return out

@@ -13,7 +13,6 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
@@ -22,6 +21,9 @@ from lightlab.rendering import frames
 from lightlab.rendering.backend import set_variant
 from lightlab.rendering.raycast import cast_rays, shape_table
 from lightlab.rendering.variants import resolve_variant
+
+#: Rays per kernel launch when many poses are cast together (~24 MB of float32 rays and origins).
+MAX_RAYS_PER_LAUNCH = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -83,35 +85,73 @@ class ModelDistanceCaster:
                  width: int, height: int) -> ModelDistance:
         """Distance image (mm) of model ``obj_id`` posed by ``R_m2c`` (3, 3), ``t_m2c_mm`` (3,)
         in a ``width`` x ``height`` camera with intrinsics ``K`` (px), OpenCV pixel centres."""
+        return self.distances(obj_id, [(R_m2c, t_m2c_mm, K)], width, height)[0]
+
+    def distances(self, obj_id: int, poses, width: int, height: int) -> list[ModelDistance]:
+        """:meth:`distance` for many ``(R_m2c, t_m2c_mm, K)`` of one model, cast together: one
+        kernel launch per :data:`MAX_RAYS_PER_LAUNCH` rays instead of one per pose."""
         if int(obj_id) not in self._models:
             raise LightlabError("no model for this object", where=f"obj_id {obj_id}",
                                 expected="one of " + ", ".join(map(str, sorted(self._models))), found=str(obj_id))
         scene, table, verts = self._models[int(obj_id)]
         set_variant(self.variant)  # another renderer in this process may have switched it
-        R = np.asarray(R_m2c, dtype=np.float64).reshape(3, 3)
-        t = np.asarray(t_m2c_mm, dtype=np.float64).reshape(3)
-        K = np.asarray(K, dtype=np.float64).reshape(3, 3)
-        # projected_bbox_px only applies R x + t and projects: any length unit works.
-        win = frames.projected_bbox_px(verts, K, width, height, R, t)
-        if win is None:
-            return ModelDistance(None, np.zeros((0, 0)))
-        # The camera seen from the model frame: the model's pose as the world-to-camera map.
-        dirs, origin = frames.pixel_rays_world_window(K, win, R, t)
-        ray_t = self._cast(scene, table, dirs, origin)
-        u0, u1, v0, v1 = win
-        dist = np.where(np.isfinite(ray_t), ray_t, 0.0).reshape(v1 - v0, u1 - u0)
-        return ModelDistance(win, dist)
+        wins, dirs_all, origins = [], [], []
+        for R_m2c, t_m2c_mm, K in poses:
+            R = np.asarray(R_m2c, dtype=np.float64).reshape(3, 3)
+            t = np.asarray(t_m2c_mm, dtype=np.float64).reshape(3)
+            K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+            # projected_bbox_px only applies R x + t and projects: any length unit works.
+            win = frames.projected_bbox_px(verts, K, width, height, R, t)
+            wins.append(win)
+            if win is not None:
+                # The camera seen from the model frame: the model's pose as the world-to-camera map.
+                dirs, origin = frames.pixel_rays_world_window(K, win, R, t)
+                dirs_all.append(dirs)
+                origins.append(origin)
+        sizes = [len(d) for d in dirs_all]
+        ray_t = self._cast_many(scene, table, dirs_all, origins)
+        out, k, pos = [], 0, 0
+        for win in wins:
+            if win is None:
+                out.append(ModelDistance(None, np.zeros((0, 0))))
+                continue
+            u0, u1, v0, v1 = win
+            seg = ray_t[pos:pos + sizes[k]]
+            out.append(ModelDistance(win, np.where(np.isfinite(seg), seg, 0.0).reshape(v1 - v0, u1 - u0)))
+            pos += sizes[k]
+            k += 1
+        return out
 
-    def _cast(self, scene, table, dirs: np.ndarray, origin: np.ndarray) -> np.ndarray:
-        """Ray length per ray (inf = miss) for unit directions ``dirs`` (N, 3) from ``origin``."""
+    def _cast_many(self, scene, table, dirs_all: list[np.ndarray], origins: list[np.ndarray]) -> np.ndarray:
+        """Ray lengths (inf = miss) of every ray of every group (unit directions (N_i, 3) from
+        origin (3,) each), concatenated."""
+        if not dirs_all:
+            return np.zeros(0)
         if not self._jit:
-            return cast_rays(scene, table, dirs, origin, self._jit)[0]
-        # One shape: only the hit distance is read back, so one kernel runs. Reading several of
-        # raycast.cast_rays' outputs (validity, shape pointer, t) cost 2.4-10 ms per 2.7k-ray
-        # window instead of 0.65-0.85 ms (30 repeats, shared 2-core machine, llvm_ad_rgb).
-        o = mi.Point3f(*(dr.opaque(mi.Float, float(x)) for x in origin))
-        d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(dirs[:, i], dtype=np.float32)) for i in range(3)))
-        pi = scene.ray_intersect_preliminary(mi.Ray3f(o, d), coherent=True)
+            return np.concatenate([cast_rays(scene, table, d, o, self._jit)[0] for d, o in zip(dirs_all, origins)])
+        out = []
+        group, n = [], 0
+        for d, o in zip(dirs_all, origins):
+            group.append((d, o))
+            n += len(d)
+            if n >= MAX_RAYS_PER_LAUNCH:
+                out.append(self._cast_jit(scene, group))
+                group, n = [], 0
+        if group:
+            out.append(self._cast_jit(scene, group))
+        return np.concatenate(out)
+
+    @staticmethod
+    def _cast_jit(scene, group: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+        # One shape: only the hit distance is read back, so one kernel runs (reading validity,
+        # shape pointer and t as raycast.cast_rays does cost 2.4-10 ms per 2.7k-ray window instead
+        # of 0.65-0.85 ms; 30 repeats, shared 2-core machine, llvm_ad_rgb). Per-ray origins let
+        # the windows of many poses share one launch.
+        dirs = np.concatenate([d for d, _ in group]).astype(np.float32)
+        orig = np.concatenate([np.broadcast_to(o, d.shape) for d, o in group]).astype(np.float32)
+        o = mi.Point3f(*(mi.Float(np.ascontiguousarray(orig[:, i])) for i in range(3)))
+        d = mi.Vector3f(*(mi.Float(np.ascontiguousarray(dirs[:, i])) for i in range(3)))
+        pi = scene.ray_intersect_preliminary(mi.Ray3f(o, d), coherent=False)
         t = np.array(pi.t, dtype=np.float64).reshape(-1)
         if t.size == 1 and len(dirs) > 1:
             t = np.full(len(dirs), t[0])
