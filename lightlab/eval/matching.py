@@ -6,7 +6,9 @@ takes the still-unmatched GT instance of the same object with the lowest error. 
 instances left unmatched get error = inf (a failure at every threshold). Matching is
 done separately for each error type, as bop_toolkit does, but with one threshold-free
 greedy pass per error type (bop_toolkit re-matches per threshold; the two agree whenever
-an image holds one instance of the object).
+an image holds one instance of the object). VSD, when asked for, is matched once per
+misalignment tolerance tau (bop_toolkit stores each tau as its own error type) and computed
+only for the candidate pairs (top-k estimates x the target's GT instances).
 """
 
 from __future__ import annotations
