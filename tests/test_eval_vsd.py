@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 from lightlab.bop.gt_info import dist_from_depth
 from lightlab.bop.reader import BopDataset
 from lightlab.bop.results import HEADER, format_results_row, read_results_csv
+from lightlab.cli import main
 from lightlab.errors import DatasetError, LightlabError
 from lightlab.eval import vsd as V
 from lightlab.eval.api import METRICS, VSD_METRICS, evaluate, select_metrics
@@ -295,3 +296,24 @@ def test_window_distance_equals_full_image_conversion():
     for win in [(0, 40, 0, 30), (3, 17, 5, 29), (39, 40, 0, 1)]:
         u0, u1, v0, v1 = win
         np.testing.assert_allclose(V.dist_from_depth_window(depth, K, win), full[v0:v1, u0:u1], rtol=1e-15, atol=0)
+
+
+def test_cli_vsd_end_to_end(boxes, tmp_path, capsys):
+    f = results_from_gt(boxes, "test_L1", tmp_path / "res", "gt")
+    assert main(["eval", "--dataset", str(boxes.root), "--results", str(f), "--out", str(tmp_path / "rep"),
+                 "--no-plots", "--n-boot", "20", "--vsd"]) == 0
+    out = capsys.readouterr().out
+    assert "gt: ar L1 100.0%" in out
+    assert main(["eval", "--dataset", str(boxes.root), "--results", str(f), "--out", str(tmp_path / "rep2"),
+                 "--no-plots", "--n-boot", "20", "--no-vsd", "--metrics", "ar"]) == 2
+    assert "need VSD" in capsys.readouterr().err
+
+
+def test_depth_image_of_another_size_is_a_located_error(boxes):
+    models = {o: ModelData.from_dataset(boxes, o, i) for o, i in boxes.models_info("eval").items()}
+    scorer = V.VsdScorer(boxes, {o: md.diameter_mm for o, md in models.items()})
+    assert scorer.image_size == (64, 48)  # camera.json's
+    scorer.image_size = (32, 24)
+    with pytest.raises(DatasetError, match="depth image size differs") as err:
+        scorer._test_depth("test_L1", 0, 0)
+    assert "000000.png" in str(err.value) and "64 x 48" in str(err.value)

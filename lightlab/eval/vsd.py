@@ -129,7 +129,7 @@ class VsdScorer:
     """e_vsd of (estimate, GT unit) pairs of a dataset, rendering the ``models_eval`` meshes.
 
     ``diameters_mm``: obj_id -> diameter (``models_info``). The image size is ``camera.json``'s
-    (else each depth image's); the test depth is ``depth/`` x ``depth_scale`` (mm). GT-pose
+    (else the first depth image's; every depth image must have it); the test depth is ``depth/`` x ``depth_scale`` (mm). GT-pose
     renders are cached across levels and methods (up to :data:`GT_CACHE_BYTES`).
     ``seconds``, ``n_pairs``, ``n_rendered`` and ``n_skipped`` accumulate the cost."""
 
@@ -158,9 +158,10 @@ class VsdScorer:
                                where=f"scene {scene_id} image {im_id}",
                                expected="depth/ PNGs (or evaluate without VSD)", found=first.found) from exc
         if self.image_size is not None and depth.shape != (self.image_size[1], self.image_size[0]):
-            raise DatasetError("depth image size differs from camera.json",
+            raise DatasetError("depth image size differs from the dataset's image size",
                                file=str(self.ds.image_path(split, scene_id, im_id, "depth")),
-                               expected=f"{self.image_size[0]} x {self.image_size[1]} px",
+                               expected=f"{self.image_size[0]} x {self.image_size[1]} px (camera.json, else the "
+                                        "first depth image)",
                                found=f"{depth.shape[1]} x {depth.shape[0]} px")
         return depth
 
