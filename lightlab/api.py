@@ -154,5 +154,6 @@ def load(dataset_dir: str | Path) -> Dataset:
 def evaluate(dataset_dir: str | Path, results_files: list[str | Path], out_dir: str | Path, **options) -> dict:
     """Score BOP19 results CSVs (one per method and light level) and write the robustness report
     into ``out_dir``, as ``lightlab eval``; returns ``robustness.json``'s content. ``options``:
-    names, baseline, n_boot, boot_seed, metrics, plots (see :func:`lightlab.eval.api.evaluate`)."""
+    names, baseline, n_boot, boot_seed, metrics, plots, condition, vsd (VSD and BOP AR; see
+    :func:`lightlab.eval.api.evaluate`)."""
     return _evaluate_results(dataset_dir, [str(f) for f in results_files], out_dir, **options)

@@ -30,8 +30,10 @@ from lightlab.io.atomic import read_json
 from lightlab.rendering.model_depth import ModelDistance, ModelDistanceCaster
 
 VSD_DELTA_MM = 15.0
-VSD_TAUS_REL = np.arange(1, 11) * 0.05     # misalignment tolerance, x diameter
-VSD_THETAS = np.arange(1, 11) * 0.05       # correctness thresholds on e_vsd
+# bop_toolkit's own expression for both lists (eval_calc_errors / eval_bop19_pose): its 0.30 is
+# one ulp below 6 * 0.05, which decides a tie at exactly that value.
+VSD_TAUS_REL = np.arange(0.05, 0.51, 0.05)   # misalignment tolerance, x diameter
+VSD_THETAS = np.arange(0.05, 0.51, 0.05)     # correctness thresholds on e_vsd
 #: Bytes of GT-pose model renders kept across levels and methods (the levels share the geometry).
 GT_CACHE_BYTES = 512 * 2 ** 20
 #: Pairs whose renders are cast together (whole images; the renders of a block are held at once).
