@@ -17,6 +17,7 @@ Frames and units (fixed across lightlab):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from typing import ClassVar, Literal, Union
 
 import numpy as np
@@ -455,6 +456,21 @@ def condition_split_type(level_name: str | None, condition: CameraCondition | No
     return (level_name or "") + condition.name
 
 
+@dataclass(frozen=True)
+class UnitKey:
+    """The identity of one work unit (one BOP scene): all a driver needs to schedule, lock,
+    mark and count it. Its full :class:`SceneSpec` is planned from it where it renders
+    (:meth:`DatasetPlan.scene_of`), so a driver of a huge recipe holds only these."""
+
+    split: str  # base split name, e.g. "test"
+    scene_id: int
+    n_views: int  # images per scene per (level, condition)
+
+    @property
+    def unit_id(self) -> str:
+        return f"{self.split}/{self.scene_id:06d}"
+
+
 @dataclass(frozen=True, eq=False)
 class DatasetPlan:
     """The whole validated plan for one dataset.
@@ -471,7 +487,9 @@ class DatasetPlan:
     recipe_given: dict
     recipe_resolved: dict
     models: tuple[ObjectModel, ...]  # annotated objects, by obj_id
-    scenes: tuple[SceneSpec, ...]
+    # scenes in unit order; from the planner a lazy sequence that plans a scene when it is read
+    # (lightlab.plan.build.LazyScenes), so only the unit keys exist up front
+    scenes: Sequence[SceneSpec]
     width: int
     height: int
     K: np.ndarray
@@ -482,6 +500,24 @@ class DatasetPlan:
     sensor: SensorSettings
     output: OutputSettings = field(default_factory=OutputSettings)
     conditions: tuple[CameraCondition, ...] = ()  # empty: the one condition of exposure.mode / sensor.noise
+
+    @property
+    def units(self) -> tuple[UnitKey, ...]:
+        """Every work unit's key, in plan order (no per-scene planning)."""
+        units = getattr(self.scenes, "units", None)
+        if units is not None:
+            return units
+        return tuple(UnitKey(s.split, s.scene_id, len(s.views)) for s in self.scenes)
+
+    def scene_of(self, unit: UnitKey) -> SceneSpec:
+        """The full scene of ``unit`` (planned now when the plan is lazy)."""
+        plan_one = getattr(self.scenes, "scene_of", None)
+        if plan_one is not None:
+            return plan_one(unit)
+        for scene in self.scenes:
+            if scene.split == unit.split and scene.scene_id == unit.scene_id:
+                return scene
+        raise KeyError(unit.unit_id)
 
     def camera_conditions(self) -> tuple[CameraCondition, ...]:
         """The conditions every view is developed under (at least one)."""

@@ -1,6 +1,7 @@
 """What a run will cost, and whether it is almost surely a mistake, before paying for it.
 
-- **Geometry (no rendering):** every view's annotated objects are projected (bounding-box corners)
+- **Geometry (no rendering):** the views of up to ``SAMPLE_SCENES`` scenes spread over the plan
+  (each scene is planned on demand, ~0.1 s; all of a smaller plan): every such view's annotated objects are projected (bounding-box corners)
   into the image; a view "shows" an object when its projected box overlaps the image and spans at
   least ``MIN_OBJECT_PX``. Views that show nothing (``distance_m: [40, 50]``, centimetres typed as
   metres) are counted.
@@ -38,6 +39,7 @@ LIMIT_MEMORY_FRACTION = 0.8  # ... or a peak memory above this fraction of the m
 # render calibrates its time estimate only above this many pixel-samples (views x W x H x spp): below
 # it even a slow CPU path (~1e6 samples/s measured for scalar_rgb here) stays well under LIMIT_HOURS
 CALIBRATE_ABOVE_PIXEL_SAMPLES = 2e10
+SAMPLE_SCENES = 16  # scenes the geometric check plans (all of a smaller plan)
 
 
 @dataclass
@@ -76,10 +78,15 @@ def _view_object_px(view: T.ViewSpec, scene: T.SceneSpec) -> list[float]:
     return sizes
 
 
-def geometric_visibility(plan: T.DatasetPlan, max_views: int = 2000) -> tuple[float, float]:
+def geometric_visibility(plan: T.DatasetPlan, max_views: int = 2000,
+                         max_scenes: int = SAMPLE_SCENES) -> tuple[float, float]:
     """(fraction of views showing an annotated object >= MIN_OBJECT_PX, median object px) over at
-    most ``max_views`` views spread evenly over the plan."""
-    views = [(s, v) for s in plan.scenes for v in s.views]
+    most ``max_views`` views spread evenly over at most ``max_scenes`` scenes spread evenly over
+    the plan (scenes are planned lazily, ~0.1 s each: a sample keeps this cheap for any plan)."""
+    units = plan.units
+    picked = np.unique(np.linspace(0, len(units) - 1, min(max_scenes, len(units))).round().astype(int)) \
+        if units else []
+    views = [(s, v) for k in picked for s in (plan.scene_of(units[k]),) for v in s.views]
     if not views:
         return 0.0, 0.0
     idx = np.unique(np.linspace(0, len(views) - 1, min(max_views, len(views))).round().astype(int))
@@ -95,7 +102,8 @@ def geometric_visibility(plan: T.DatasetPlan, max_views: int = 2000) -> tuple[fl
 def peak_memory_bytes(plan: T.DatasetPlan) -> int:
     """Peak memory of one worker rendering one view: float32 group images, float64 mixing and
     sensor buffers per condition, the film and ray-cast ground truth (about 64 B per pixel)."""
-    groups = max((len(s.light_groups) for s in plan.scenes), default=1)
+    # every scene has every group of the recipe that has lights: the first scene tells
+    groups = len(plan.scenes[0].light_groups) if plan.units else 1
     px = plan.width * plan.height
     per_px = 12 * groups + 48 * len(plan.camera_conditions()) + 64 + 12 * 3  # +3x canvas visibility, float32
     return int(px * per_px + 400e6)  # + the interpreter, Mitsuba and numpy themselves
@@ -148,16 +156,16 @@ def _calibrate(plan: T.DatasetPlan, variant: str) -> tuple[float, int, dict]:
 def estimate_plan(plan: T.DatasetPlan, variant: str | None = None) -> PlanEstimate:
     """The plan's cost (and warnings); with ``variant``, a calibration render estimates time,
     disk and the clipped/black fraction per level and condition."""
-    n_views = sum(len(s.views) for s in plan.scenes)
+    n_views = sum(u.n_views for u in plan.units)
     n_levels = len(plan.lighting.levels) if plan.lighting else 1
     n_images = n_views * n_levels * len(plan.camera_conditions())
     shown, median_px = geometric_visibility(plan)
-    est = PlanEstimate(len(plan.scenes), n_views, n_images, shown, median_px, peak_memory_bytes(plan))
+    est = PlanEstimate(len(plan.units), n_views, n_images, shown, median_px, peak_memory_bytes(plan))
     if shown < 0.5:
         est.warnings.append(
             f"the annotated objects span >= {MIN_OBJECT_PX:g} px in only {100 * shown:.0f} % of the views (median "
             f"{median_px:.1f} px): check camera.views.distance_m (metres) and the objects' units")
-    if variant is not None and plan.scenes:
+    if variant is not None and plan.units:
         per_view_s, per_image_bytes, clip_dark = _calibrate(plan, variant)
         est.render_s = per_view_s * n_views
         geometry_bytes = per_image_bytes // 2  # depth + masks, shared by every level and condition
@@ -179,7 +187,7 @@ def estimate_plan(plan: T.DatasetPlan, variant: str | None = None) -> PlanEstima
 
 def pixel_samples(plan: T.DatasetPlan) -> float:
     """views x width x height x spp of the whole plan (the dominant rendering cost)."""
-    return float(sum(len(s.views) for s in plan.scenes)) * plan.width * plan.height * plan.render.spp
+    return float(sum(u.n_views for u in plan.units)) * plan.width * plan.height * plan.render.spp
 
 
 def machine_memory_bytes() -> int | None:

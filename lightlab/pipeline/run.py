@@ -30,6 +30,7 @@ import shutil
 import sys
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -74,16 +75,17 @@ def plan_hash(plan: T.DatasetPlan) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _marker(root: Path, scene: T.SceneSpec) -> Path:
+def _marker(root: Path, scene: T.UnitKey | T.SceneSpec) -> Path:
     return root / STATE_DIR / "done" / f"{scene.split}_{layout.scene_dir_name(scene.scene_id)}.json"
 
 
-def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | None = None) -> list[T.SceneSpec]:
-    """The scenes this invocation is responsible for: the first ``limit`` scenes
-    of each split (all when None), then every n-th of those for shard i/n."""
+def select_units(plan: T.DatasetPlan, shard: Shard | None = None, limit: int | None = None) -> list[T.UnitKey]:
+    """The units this invocation is responsible for: the first ``limit`` scenes
+    of each split (all when None), then every n-th of those for shard i/n. Keys only:
+    nothing is planned here."""
     chosen = []
     per_split: dict[str, int] = defaultdict(int)
-    for scene in plan.scenes:
+    for scene in plan.units:
         if limit is not None and per_split[scene.split] >= limit:
             continue
         per_split[scene.split] += 1
@@ -220,7 +222,7 @@ def _manifest(root: Path) -> dict:
     return files
 
 
-def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneSpec]) -> None:
+def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.UnitKey]) -> None:
     """Write the dataset-level files once every unit of ``units`` is done."""
     ds = BopDataset(root)
     split = _targets_split(plan, units)
@@ -254,13 +256,13 @@ def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneS
         "sensor": asdict(plan.sensor),
         "splits": sorted({n for s in units for n in plan.split_names(s.split)}),
         "scenes": len(units),
-        "images_per_split": sum(len(s.views) for s in units),
+        "images_per_split": sum(u.n_views for u in units),
     }
     info["manifest_sha256"] = _manifest(root)
     layout.write_lightlab_info(root, info)
 
 
-def _targets_split(plan: T.DatasetPlan, units: list[T.SceneSpec]) -> str:
+def _targets_split(plan: T.DatasetPlan, units: list[T.UnitKey]) -> str:
     """The split whose visibility gives test_targets_bop19.json: the (first) test split
     at the reference level; visibility is geometric, so one level serves all levels."""
     bases = sorted({s.split for s in units})
@@ -297,32 +299,33 @@ def _file_lock(path: Path, wait: bool):
             fcntl.flock(fh, fcntl.LOCK_UN)
 
 
-def unit_lock(root: Path, scene: T.SceneSpec, wait: bool):
+def unit_lock(root: Path, scene: T.UnitKey, wait: bool):
     """The lock of one unit, so two runs into one folder split the work instead of both
     rendering every scene (see :func:`_file_lock`)."""
     return _file_lock(root / STATE_DIR / "locks" / f"{scene.split}_{layout.scene_dir_name(scene.scene_id)}.lock", wait)
 
 
-def render_unit_once(plan: T.DatasetPlan, scene: T.SceneSpec, root: Path, variant: str, on_image,
+def render_unit_once(plan: T.DatasetPlan, unit: T.UnitKey, root: Path, variant: str, on_image,
                      wait: bool = False) -> dict | None:
-    """Render one unit under its lock and write its marker. Returns the unit's result, or
-    None when another run holds the unit (``wait=False``) or finished it meanwhile."""
-    with unit_lock(root, scene, wait) as held:
-        if not held or _marker(root, scene).exists():
+    """Plan and render one unit under its lock and write its marker. Returns the unit's
+    result, or None when another run holds the unit (``wait=False``) or finished it meanwhile.
+    The scene is planned here, in the process that renders it (:meth:`DatasetPlan.scene_of`)."""
+    with unit_lock(root, unit, wait) as held:
+        if not held or _marker(root, unit).exists():
             return None
+        scene = plan.scene_of(unit)
         res = render_unit(plan, scene, root, variant, on_image=on_image)
         _write_marker(plan, root, scene, res)
         return asdict(res)
 
 
-def _worker_run(index: int, root: str, wait: bool):
-    plan = _WORKER["plan"]
+def _worker_run(unit: T.UnitKey, root: str, wait: bool):
     q = _WORKER["queue"]
-    res = render_unit_once(plan, plan.scenes[index], Path(root), _WORKER["variant"], lambda n: q.put(n), wait)
-    return res if res is not None else {"deferred_index": index}
+    res = render_unit_once(_WORKER["plan"], unit, Path(root), _WORKER["variant"], lambda n: q.put(n), wait)
+    return res if res is not None else {"deferred": unit}
 
 
-def _unit_files(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> dict[str, tuple[int, str]]:
+def _unit_files(plan: T.DatasetPlan, root: Path, scene: T.UnitKey | T.SceneSpec) -> dict[str, tuple[int, str]]:
     """Every file the unit wrote (all its level splits): relative path -> (bytes, SHA-256)."""
     files = {}
     for split_dir in plan.split_names(scene.split):
@@ -341,7 +344,7 @@ def _write_marker(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec, res) -> N
                                              "timings_s": res.timings_s, "files": files}, pretty=True)
 
 
-def unit_is_intact(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> bool:
+def unit_is_intact(plan: T.DatasetPlan, root: Path, scene: T.UnitKey) -> bool:
     """True when the unit's marker exists and its files are exactly the ones it records
     (same names, sizes and SHA-256). Anything else means: render the unit again."""
     marker = _marker(root, scene)
@@ -365,7 +368,7 @@ def unit_is_intact(plan: T.DatasetPlan, root: Path, scene: T.SceneSpec) -> bool:
     return True
 
 
-def _units_to_render(plan: T.DatasetPlan, root: Path, units: list[T.SceneSpec], log=None) -> list[T.SceneSpec]:
+def _units_to_render(plan: T.DatasetPlan, root: Path, units: list[T.UnitKey], log=None) -> list[T.UnitKey]:
     """The units of ``units`` that are not finished and intact; a damaged one loses its
     marker (and is named) so that it is rendered again from scratch."""
     todo = []
@@ -406,8 +409,8 @@ class RunSummary:
     depth_clipped_px: int
 
 
-def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.SceneSpec], workers: int, reporter,
-                  results: list, index_of: dict, wait: bool) -> list[T.SceneSpec]:
+def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.UnitKey], workers: int, reporter,
+                  results: list, wait: bool) -> list[T.UnitKey]:
     """Render ``units`` (in this process or a spawn pool), appending results; returns the
     units another run held (only with ``wait=False``)."""
     deferred = []
@@ -427,7 +430,7 @@ def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.S
     queue = ctx.Queue()
     with ctx.Pool(workers, initializer=_worker_init,
                   initargs=(pickle.dumps(plan), variant, threads, queue)) as pool:
-        pending = [pool.apply_async(_worker_run, (index_of[id(s)], str(root), wait)) for s in units]
+        pending = [pool.apply_async(_worker_run, (u, str(root), wait)) for u in units]
         while pending:
             _drain(queue, reporter)
             still = []
@@ -436,19 +439,33 @@ def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.S
                     still.append(job)
                     continue
                 res = job.get()  # re-raises a worker's error here
-                if "deferred_index" not in res:
+                if "deferred" not in res:
                     results.append(res)
-                elif not _marker(root, plan.scenes[res["deferred_index"]]).exists():
-                    deferred.append(plan.scenes[res["deferred_index"]])
+                elif not _marker(root, res["deferred"]).exists():
+                    deferred.append(res["deferred"])
             pending = still
             time.sleep(0.05)
         _drain(queue, reporter)
     return deferred
 
 
+# An executor renders a list of units: (plan, root, variant, units, reporter, results, wait) ->
+# the units another run held; it appends each finished unit's result dict to ``results``.
+Executor = Callable[[T.DatasetPlan, Path, str, list, ProgressReporter, list, bool], list]
+
+
+def local_executor(workers: int) -> Executor:
+    """This machine: in-process for one worker, else a spawn pool of ``workers`` processes."""
+    return lambda plan, root, variant, units, reporter, results, wait: _render_units(
+        plan, root, variant, units, workers, reporter, results, wait)
+
+
 def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int = 1, shard: Shard | None = None,
-                limit: int | None = None, overwrite: bool = False, progress: bool = True) -> RunSummary:
-    """Render (or resume) ``plan`` into ``out_dir``; see the module docstring."""
+                limit: int | None = None, overwrite: bool = False, progress: bool = True,
+                executor: Executor | None = None, check_root: Callable[[Path], None] | None = None) -> RunSummary:
+    """Render (or resume) ``plan`` into ``out_dir``; see the module docstring. ``executor``
+    renders the units (default: :func:`local_executor` of ``workers``); ``check_root(root)``
+    runs once the folder is prepared, before any unit (Ray: every node must see it)."""
     root = Path(out_dir)
     if shard is None:  # a shard folder is merged under another name; the dataset's own must follow BOP
         check_dataset_folder_name(root)
@@ -457,25 +474,28 @@ def render_plan(plan: T.DatasetPlan, out_dir: str | os.PathLike, *, workers: int
     variant = choice.variant
     _prepare_root(plan, root, overwrite)
     _write_root_files(plan, root)
+    if check_root is not None:
+        check_root(root)
+    executor = executor or local_executor(workers)
 
     all_units = select_units(plan, None, limit)
     mine = select_units(plan, shard, limit)
     todo = _units_to_render(plan, root, mine, log=lambda m: print(f"lightlab: {m}", file=sys.stderr))
     skipped = len(mine) - len(todo)
     n_levels = len(plan.lighting.levels) if plan.lighting else 1
-    total_images = sum(len(s.views) for s in todo) * n_levels
-    index_of = {id(s): k for k, s in enumerate(plan.scenes)}
+    # every view gives one image per (level, camera condition)
+    total_images = sum(u.n_views for u in todo) * n_levels * len(plan.camera_conditions())
 
     results = []
     reporter = ProgressReporter(total_images, enabled=progress,
                                 description=f"{plan.name}: {len(todo)} scenes x {n_levels} levels")
     with reporter:
-        deferred = _render_units(plan, root, variant, todo, workers, reporter, results, index_of, wait=False)
+        deferred = executor(plan, root, variant, todo, reporter, results, False)
         if deferred:
             # another run holds these units: wait for it, and render any it did not finish
             print(f"lightlab: {len(deferred)} scenes are being rendered by another run into {root}; "
                   "waiting for them", file=sys.stderr)
-            _render_units(plan, root, variant, deferred, workers, reporter, results, index_of, wait=True)
+            executor(plan, root, variant, deferred, reporter, results, True)
 
     remaining = [s for s in all_units if not _marker(root, s).exists()]
     finalized = False

@@ -12,6 +12,8 @@ import dataclasses
 import difflib
 import functools
 import warnings
+from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -410,6 +412,128 @@ def _check_depth_range(ctx: _Ctx, recipe: Recipe, scenes: list) -> None:
                         found=f"{recipe.output.depth_scale:g} (max {limit_mm:.0f} mm)")
 
 
+VALIDATION_SAMPLE_SCENES = 8  # scenes planned up front to check a recipe (~0.1 s each)
+LAZY_CACHE_SCENES = 8  # planned scenes a LazyScenes keeps (the estimate and preview reread the first)
+
+
+def validation_sample(units: tuple[T.UnitKey, ...], n: int = VALIDATION_SAMPLE_SCENES) -> list[T.UnitKey]:
+    """The units planned up front: the first of every split, then ones spread evenly over the
+    plan, ``n`` at most (all of them in a plan of ``n`` scenes or fewer)."""
+    if len(units) <= n:
+        return list(units)
+    picked, seen = [], set()
+    for k, u in enumerate(units):
+        if u.split not in seen:
+            seen.add(u.split)
+            picked.append(k)
+    spread = np.linspace(0, len(units) - 1, n).round().astype(int)
+    for k in spread:
+        if len(picked) >= n:
+            break
+        if int(k) not in picked:
+            picked.append(int(k))
+    return [units[k] for k in sorted(picked)]
+
+
+@dataclass
+class ScenePlanner:
+    """Plans one scene from (recipe seed, split, scene id) alone: its layout, lights and
+    views, drawn from the unit's own generator (:func:`unit_rng`), so a scene planned alone,
+    in any order or process, equals the one a full plan would hold. Picklable: a render
+    worker plans its own unit."""
+
+    ctx: _Ctx
+    recipe: Recipe
+    placed_types: tuple  # (ObjectModel, annotated) per placed instance, objects then distractors
+    table: T.SupportSpec | None
+    K: np.ndarray
+    absolute: bool  # lights at the recipe's absolute strengths (no light levels)
+    resolved_files: dict = dataclasses.field(default_factory=dict)  # light files, resolved once per light
+
+    def scene(self, split: str, scene_id: int, check: bool = True) -> T.SceneSpec:
+        """Scene ``scene_id`` of ``split``; ``check`` refuses a depth range its depth PNGs
+        cannot hold (located RecipeError), as the up-front check does for its sample."""
+        recipe, ctx = self.recipe, self.ctx
+        split_cfg = recipe.splits[split]
+        W, H = recipe.camera.width, recipe.camera.height
+        rng = unit_rng(recipe.seed, split, scene_id)
+        objs = []
+        for m, _ in self.placed_types:
+            vertices_m, faces = m.merged_vertices_m(), m.merged_mesh_mm()[1]
+            objs.append((vertices_m, faces, stable_poses(vertices_m, faces)))
+        with ctx.located(("scene", "placement_area_m")):
+            placements = place_objects(objs, tuple(recipe.scene.placement_area_m), rng,
+                                       min_gap_m=recipe.scene.min_gap_m)
+        instances, gt = [], 0
+        for (model, annotated), (R, t) in zip(self.placed_types, placements):
+            instances.append(T.Instance(model=model, R_m2w=np.asarray(R, float), t_m2w_m=np.asarray(t, float),
+                                        gt_id=gt if annotated else -1))
+            gt += int(annotated)
+        centres = []
+        for inst in instances:
+            if inst.annotated:
+                v = inst.model.merged_vertices_m()
+                c = 0.5 * (v.min(0) + v.max(0))
+                centres.append(inst.R_m2w @ c + inst.t_m2w_m)
+        target = np.mean(centres, axis=0)
+        lights = _lights_for_scene(ctx, recipe, target, rng, self.absolute, self.resolved_files)
+        vc = recipe.camera.views
+        with ctx.located(("camera", "views"), key_is_field=True):
+            sampled = sample_views(split_cfg.images_per_scene, target, rng, distance_m=vc.distance_m,
+                                   elevation_deg=vc.elevation_deg, azimuth_deg=vc.azimuth_deg,
+                                   roll_deg=vc.roll_deg, look_at_jitter_m=vc.look_at_jitter_m)
+        views = []
+        for im_id, item in enumerate(sampled):
+            R_w2c, t_w2c = item[0], item[1]
+            views.append(T.ViewSpec(im_id=im_id, K=self.K, width=W, height=H, R_w2c=np.asarray(R_w2c, float),
+                                    t_w2c_m=np.asarray(t_w2c, float), render_seed=draw_seed(rng),
+                                    noise_seed=draw_seed(rng)))
+        scene = T.SceneSpec(split=split, scene_id=scene_id, instances=tuple(instances), support=self.table,
+                            lights=lights, views=tuple(views), probe_position_m=target)
+        if check:
+            _check_depth_range(ctx, recipe, [scene])
+        return scene
+
+
+class LazyScenes(Sequence):
+    """A plan's scenes as a read-only sequence over its unit keys: a scene is planned when it
+    is read (a few recent ones are kept), so a plan of 1e5 scenes costs only its keys up front.
+    Pickles without its cache."""
+
+    def __init__(self, planner: ScenePlanner, units: tuple[T.UnitKey, ...]):
+        self.planner = planner
+        self.units = units
+        self._index = {(u.split, u.scene_id): k for k, u in enumerate(units)}
+        self._cache: OrderedDict = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.units)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        unit = self.units[k]  # IndexError past the end ends iteration
+        key = (unit.split, unit.scene_id)
+        if key in self._cache:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        scene = self.planner.scene(unit.split, unit.scene_id)
+        self._cache[key] = scene
+        while len(self._cache) > LAZY_CACHE_SCENES:
+            self._cache.popitem(last=False)
+        return scene
+
+    def scene_of(self, unit: T.UnitKey) -> T.SceneSpec:
+        """The scene of ``unit`` (KeyError when the plan has no such unit)."""
+        return self[self._index[(unit.split, unit.scene_id)]]
+
+    def __getstate__(self):
+        return {"planner": self.planner, "units": self.units}
+
+    def __setstate__(self, state):
+        self.__init__(state["planner"], state["units"])
+
+
 def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = None,
                allow_external_paths: bool = False, overridden: tuple[tuple, ...] = (),
                base_dir: str | Path | None = None) -> T.DatasetPlan:
@@ -448,51 +572,19 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
     if recipe.scene.table is not None:
         table = T.SupportSpec(size_m=recipe.scene.table.size_m,
                               material=_material(ctx, ("scene", "table", "material"), recipe.scene.table.material))
-    resolved_files: dict = {}
-    scenes = []
-    absolute = lighting is None
-    for split, split_cfg in recipe.splits.items():
-        for scene_id in range(split_cfg.scenes):
-            rng = unit_rng(recipe.seed, split, scene_id)
-            objs = []
-            for m, _ in placed_types:
-                vertices_m, faces = m.merged_vertices_m(), m.merged_mesh_mm()[1]
-                objs.append((vertices_m, faces, stable_poses(vertices_m, faces)))
-            with ctx.located(("scene", "placement_area_m")):
-                placements = place_objects(objs, tuple(recipe.scene.placement_area_m), rng,
-                                           min_gap_m=recipe.scene.min_gap_m)
-            instances, gt = [], 0
-            for (model, annotated), (R, t) in zip(placed_types, placements):
-                instances.append(T.Instance(model=model, R_m2w=np.asarray(R, float), t_m2w_m=np.asarray(t, float),
-                                            gt_id=gt if annotated else -1))
-                gt += int(annotated)
-            centres = []
-            for inst in instances:
-                if inst.annotated:
-                    v = inst.model.merged_vertices_m()
-                    c = 0.5 * (v.min(0) + v.max(0))
-                    centres.append(inst.R_m2w @ c + inst.t_m2w_m)
-            target = np.mean(centres, axis=0)
-            lights = _lights_for_scene(ctx, recipe, target, rng, absolute, resolved_files)
-            vc = recipe.camera.views
-            with ctx.located(("camera", "views"), key_is_field=True):
-                sampled = sample_views(split_cfg.images_per_scene, target, rng, distance_m=vc.distance_m,
-                                       elevation_deg=vc.elevation_deg, azimuth_deg=vc.azimuth_deg,
-                                       roll_deg=vc.roll_deg, look_at_jitter_m=vc.look_at_jitter_m)
-            views = []
-            for im_id, item in enumerate(sampled):
-                R_w2c, t_w2c = item[0], item[1]
-                views.append(T.ViewSpec(im_id=im_id, K=K, width=W, height=H, R_w2c=np.asarray(R_w2c, float),
-                                        t_w2c_m=np.asarray(t_w2c, float), render_seed=draw_seed(rng),
-                                        noise_seed=draw_seed(rng)))
-            scenes.append(T.SceneSpec(split=split, scene_id=scene_id, instances=tuple(instances), support=table,
-                                      lights=lights, views=tuple(views), probe_position_m=target))
-
-    _check_depth_range(ctx, recipe, scenes)
+    planner = ScenePlanner(ctx=ctx, recipe=recipe, placed_types=tuple(placed_types), table=table, K=K,
+                           absolute=lighting is None)
+    units = tuple(T.UnitKey(split, scene_id, split_cfg.images_per_scene)
+                  for split, split_cfg in recipe.splits.items() for scene_id in range(split_cfg.scenes))
+    scenes = LazyScenes(planner, units)
+    # per-scene checks (placement, views, depth range, the light files) run up front on a sample,
+    # and again in every unit as it is planned
+    _check_depth_range(ctx, recipe, [planner.scene(u.split, u.scene_id, check=False)
+                                     for u in validation_sample(units)])
     return T.DatasetPlan(
         name=recipe.name, seed=recipe.seed, recipe_path=str(recipe_path),
         recipe_given=recipe_given if recipe_given is not None else {},
-        recipe_resolved=recipe.model_dump(mode="json"), models=models, scenes=tuple(scenes),
+        recipe_resolved=recipe.model_dump(mode="json"), models=models, scenes=scenes,
         width=W, height=H, K=K,
         render=_settings(T.RenderSettings, recipe.render), probe=_settings(T.ProbeSpec, recipe.probe),
         lighting=lighting, exposure=_exposure(ctx, recipe, lighting),
