@@ -62,6 +62,9 @@ def allow_external_paths_flag(p) -> None:
                         "scenes/ (off by default, so a recipe from elsewhere cannot read arbitrary files)")
 
 
+RAY_LOCAL = "local"  # `--ray` without an address: a Ray instance of this machine, for this run
+
+
 def cmd_render(args) -> int:
     from lightlab.pipeline.estimate import CALIBRATE_ABOVE_PIXEL_SAMPLES, estimate_plan, over_limits, pixel_samples
     from lightlab.pipeline.run import Shard, render_plan
@@ -69,6 +72,9 @@ def cmd_render(args) -> int:
     from lightlab.plan.build import plan_from_file
     from lightlab.rendering.variants import resolve_variant
 
+    if args.ray is not None and args.workers > 1:
+        raise LightlabError("--workers and --ray exclude each other (Ray schedules the scenes on its nodes)",
+                            expected="--ray-cpus N for the CPUs (render threads) of each scene", found="--workers")
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
     shard = Shard.parse(args.shard) if args.shard else None
     if not args.yes:
@@ -78,12 +84,27 @@ def cmd_render(args) -> int:
         est = estimate_plan(plan, variant)
         if shard is not None:
             est.render_s = (est.render_s or 0.0) / shard.count
-        reasons = over_limits(est, args.workers)
+        if args.ray is not None:
+            # a cluster's size is unknown before it is joined: only the per-unit memory is checked
+            est.render_s = None
+        reasons = over_limits(est, args.workers if args.ray is None else 1)
         if reasons:
             raise LightlabError(f"{args.recipe}: this run is beyond what lightlab starts unasked: " + "; ".join(reasons),
                                 expected="a smaller plan, or --yes to start it anyway")
-    summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
-                          overwrite=args.overwrite, progress=not args.quiet)
+    ray_exec = None
+    if args.ray is not None:
+        try:
+            from lightlab.pipeline.ray_exec import RayExecutor
+        except ImportError as exc:
+            raise LightlabError(f"--ray needs Ray: {exc}", expected="pip install 'lightlab[ray]'") from None
+        ray_exec = RayExecutor(None if args.ray == RAY_LOCAL else args.ray, args.ray_cpus)
+    try:
+        summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
+                              overwrite=args.overwrite, progress=not args.quiet, executor=ray_exec,
+                              check_root=ray_exec.check_root if ray_exec else None)
+    finally:
+        if ray_exec is not None:
+            ray_exec.shutdown()
     if args.quiet:  # one line for scripts and logs instead of the table
         state = "finalised" if summary.finalized else f"{summary.remaining_units} scenes left for other shards"
         print(f"{summary.root}: {summary.images} images in {summary.wall_s:.1f} s ({state})")
@@ -119,11 +140,11 @@ def cmd_check(args) -> int:
     from lightlab.pipeline.estimate import describe, estimate_plan
 
     plan = plan_from_file(args.recipe, _overrides(args), args.allow_external_paths)
-    n_img = sum(len(s.views) for s in plan.scenes)
+    n_img = sum(u.n_views for u in plan.units)
     levels = len(plan.lighting.levels) if plan.lighting else 1
     conditions = len(plan.camera_conditions())
     choice = resolve_variant(plan.render.variant, recipe_file=plan.recipe_path)
-    print(f"{args.recipe}: valid. {len(plan.scenes)} scenes, {n_img} views x {levels} levels"
+    print(f"{args.recipe}: valid. {len(plan.units)} scenes, {n_img} views x {levels} levels"
           + (f" x {conditions} camera conditions" if conditions > 1 else "")
           + f", {len(plan.models)} objects, {plan.width}x{plan.height} at {plan.render.spp} spp, "
           f"variant {choice.variant} ({choice.reason})")
@@ -146,8 +167,8 @@ def _check_study(args) -> int:
         dataset_recipe = Path(args.recipe).parent / spec.dataset.recipe
         plan = plan_from_file(dataset_recipe, dict(spec.dataset.overrides or {}, **_overrides(args)),
                               args.allow_external_paths)
-        n_img = sum(len(s.views) for s in plan.scenes)
-        line += (f"; dataset {spec.dataset.recipe}: valid, {len(plan.scenes)} scenes, {n_img} views x "
+        n_img = sum(u.n_views for u in plan.units)
+        line += (f"; dataset {spec.dataset.recipe}: valid, {len(plan.units)} scenes, {n_img} views x "
                  f"{len(plan.lighting.levels) if plan.lighting else 1} levels")
     else:
         line += f"; dataset folder {spec.dataset.dir}"
@@ -212,6 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=positive_int, help="render at most N scenes per split (N >= 1)")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel render processes on this machine")
     p.add_argument("--shard", help="render part i of n (e.g. 0/4); merge with `lightlab merge`")
+    p.add_argument("--ray", nargs="?", const=RAY_LOCAL, default=None, metavar="ADDRESS",
+                   help="render each scene as a Ray task (pip install 'lightlab[ray]'): alone, on a local Ray "
+                        "instance started for this run; with the HOST:PORT of `ray start --head`, on that "
+                        "cluster. --out must be a folder every node sees at the same path (checked first). "
+                        "Byte-identical to a local run; rerun the same command to resume. Put it after the recipe "
+                        "(an ADDRESS may follow it)")
+    p.add_argument("--ray-cpus", type=positive_int, default=2, metavar="N",
+                   help="CPUs each scene task reserves on its node, = its render threads (default 2)")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset from a different recipe")
     p.add_argument("--quiet", action="store_true", help="no progress bar, and a one-line summary instead of the table")
     p.add_argument("--yes", action="store_true",

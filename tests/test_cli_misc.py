@@ -40,6 +40,21 @@ def test_no_command_prints_help(capsys):
     assert "render" in capsys.readouterr().out
 
 
+def test_render_help_explains_ray(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["render", "--help"])
+    assert exit_.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "--ray [ADDRESS]" in out and "Ray task" in out and "every node sees" in out and "--ray-cpus N" in out
+
+
+def test_ray_and_workers_exclude_each_other(tmp_path, capsys):
+    path = write_recipe(tmp_path, tiny_recipe())
+    out = tmp_path / "ds"
+    assert main(["render", str(path), "--out", str(out), "--ray", "--workers", "2", "--yes"]) == 2
+    assert "--workers and --ray exclude each other" in capsys.readouterr().err and not out.exists()
+
+
 def test_validate_checks_results_files(tmp_path, capsys):
     """`lightlab validate DIR --results CSV` applies the BOP19 results rules against DIR."""
     from lightlab.testing.bop_data import make_box_dataset

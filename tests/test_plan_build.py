@@ -1,7 +1,12 @@
 """Semantic recipe errors (caught while planning, before rendering) and plan determinism."""
 
+import pickle
+
 import numpy as np
 import pytest
+
+from lightlab import types as T
+from lightlab.plan import build
 
 from lightlab.cli import main
 from lightlab.errors import LightlabError, RecipeError
@@ -144,3 +149,36 @@ def test_shipped_recipes_plan(recipes_dir):
             continue  # study files have their own schema (lightlab study)
         plan = plan_from_file(path)
         assert plan.scenes, path
+
+
+def test_a_huge_plan_plans_only_a_sample_up_front(tmp_path, monkeypatch):
+    """Lazy planning: a 1e5-scene recipe plans its validation sample (the first scene of each
+    split, the rest spread evenly) and holds only unit keys; every scene is planned on demand
+    and equals the one a small plan of the same seed holds."""
+    calls = []
+    original = build.ScenePlanner.scene
+    monkeypatch.setattr(build.ScenePlanner, "scene",
+                        lambda self, split, sid, check=True: calls.append((split, sid)) or original(self, split, sid,
+                                                                                                   check))
+    big = plan_from_file(write_recipe(tmp_path, tiny_recipe(**{"splits.test.scenes": 100000,
+                                                               "splits.train": {"scenes": 3,
+                                                                                "images_per_scene": 1}})))
+    assert len(big.units) == 100003 and 2 <= len(calls) <= build.VALIDATION_SAMPLE_SCENES
+    assert ("test", 0) in calls and ("train", 0) in calls
+    assert big.units[5] == T.UnitKey("test", 5, 2) and big.units[-1] == T.UnitKey("train", 2, 1)
+    small = plan_from_file(write_recipe(tmp_path, tiny_recipe(**{"splits.test.scenes": 8}), "small.yaml"))
+    for sid in (0, 7):
+        a, b = big.scene_of(T.UnitKey("test", sid, 2)), small.scenes[sid]
+        for va, vb in zip(a.views, b.views):
+            assert np.array_equal(va.R_w2c, vb.R_w2c) and va.render_seed == vb.render_seed
+    # a pickled plan (what a worker gets) carries no planned scenes and plans the same ones
+    again = pickle.loads(pickle.dumps(big))
+    assert not again.scenes._cache
+    assert again.scene_of(T.UnitKey("test", 7, 2)).views[1].noise_seed == small.scenes[7].views[1].noise_seed
+
+
+def test_validation_sample_takes_the_first_scene_of_every_split():
+    units = tuple(T.UnitKey("test", i, 1) for i in range(50)) + tuple(T.UnitKey("train", i, 1) for i in range(50))
+    picked = build.validation_sample(units, 6)
+    assert len(picked) <= 6 and units[0] in picked and units[50] in picked and units[-1] in picked
+    assert build.validation_sample(units[:4], 6) == list(units[:4])

@@ -43,14 +43,34 @@ class ProgressReporter:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._heartbeat: threading.Thread | None = None
+        self.units: tuple[int, int, int] | None = None  # (done, running, failed), from set_units
 
     def status_line(self) -> str:
-        """``12/60 images, 0.85 img/s, elapsed 0:14, ETA 0:56``."""
+        """``12/60 images, 0.85 img/s, elapsed 0:14, ETA 0:56``, after ``units 2 done, 4
+        running, 0 failed; `` once :meth:`set_units` was called (a cluster run)."""
         elapsed = time.perf_counter() - self._t0
         rate = self.done / elapsed if elapsed > 0 else 0.0
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-        return (f"{self.done}/{self.total} images, {rate:.2f} img/s, elapsed {_duration(elapsed)}, "
+        units = "" if self.units is None else \
+            f"units {self.units[0]} done, {self.units[1]} running, {self.units[2]} failed; "
+        return (f"{units}{self.done}/{self.total} images, {rate:.2f} img/s, elapsed {_duration(elapsed)}, "
                 f"ETA {_duration(eta)}")
+
+    def set_units(self, done: int, running: int, failed: int) -> None:
+        """Unit counts shown before the image counts (bar: at once; plain lines: at the next line)."""
+        with self._lock:
+            changed = self.units != (done, running, failed)
+            self.units = (done, running, failed)
+            if changed and self._progress is not None:
+                self._progress.update(self._task, status=self.status_line())
+
+    def message(self, text: str) -> None:
+        """A line for the user (a failed unit, say) that does not break the bar."""
+        with self._lock:
+            if self._progress is not None:
+                self._progress.console.print(text, markup=False, highlight=False)
+            else:
+                print(text, file=sys.stderr, flush=True)
 
     def __enter__(self):
         if self.enabled and sys.stderr.isatty():

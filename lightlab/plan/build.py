@@ -426,12 +426,8 @@ def validation_sample(units: tuple[T.UnitKey, ...], n: int = VALIDATION_SAMPLE_S
         if u.split not in seen:
             seen.add(u.split)
             picked.append(k)
-    spread = np.linspace(0, len(units) - 1, n).round().astype(int)
-    for k in spread:
-        if len(picked) >= n:
-            break
-        if int(k) not in picked:
-            picked.append(int(k))
+    spread = np.linspace(0, len(units) - 1, max(0, n - len(picked))).round().astype(int)
+    picked = sorted(set(picked) | {int(k) for k in spread})[:n] if len(picked) < n else picked[:n]
     return [units[k] for k in sorted(picked)]
 
 
