@@ -76,6 +76,8 @@ def _unit_task(plan: T.DatasetPlan, unit: T.UnitKey, root: str, variant: str, th
         res = render_unit_once(plan, unit, out, variant, on_image=None, wait=wait)
     except LightlabError as exc:
         return {"error": exc.format(), "node": node}
+    except OSError as exc:  # disk full, permissions, a file in the way: the user can fix these
+        return {"error": f"{exc.strerror or exc} ({exc.filename})", "node": node}
     except Exception as exc:  # noqa: BLE001 - reported with its unit and node, not retried
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return {"error": f"{tb} (a bug: please report it with this unit)", "node": node}
@@ -160,7 +162,13 @@ class RayExecutor:
         kwargs = dict(include_dashboard=False, logging_level="WARNING")
         if self.address is None:
             # a fresh instance of this machine only, never a cluster that happens to run here
-            ray.init(address="local", num_cpus=os.cpu_count() or 1, object_store_memory=256 * 2**20, **kwargs)
+            try:
+                ray.init(address="local", num_cpus=os.cpu_count() or 1, object_store_memory=256 * 2**20, **kwargs)
+            except Exception as exc:  # noqa: BLE001 - Ray raises a bare Exception when its daemons time out
+                raise LightlabError(f"could not start a local Ray instance: {str(exc).splitlines()[0][:300]}",
+                                    expected="run the same command again (on a loaded machine Ray's daemons can "
+                                             "time out while starting), or --ray HOST:PORT of a running "
+                                             "cluster") from None
         else:
             try:
                 ray.init(address=self.address, **kwargs)
