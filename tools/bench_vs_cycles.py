@@ -18,7 +18,8 @@ two halves and is printed). Both sides' linear radiance goes through one display
 one exposure (0.18 / median luminance of lightlab's reference, applied to both), sRGB OETF,
 clip to [0, 1]. Per spp of the ladder: wall time of the render (lightlab denoised: render +
 aux + OIDN; Cycles denoised: its render with denoising on), RMSE against the reference. Time to
-RMSE 0.02 / 0.01 is interpolated log-log between ladder points; ratios are Cycles time /
+RMSE 0.02 / 0.01 (with the reference's own error removed in quadrature) is interpolated log-log
+between ladder points; ratios are Cycles time /
 lightlab time (> 1: lightlab faster). The engines run interleaved (lightlab spp s, Cycles spp s,
 ...) so both see the same load on a shared machine; one-off costs (scene build, JIT, BVH) are
 taken before the ladder by warm-up renders and reported apart. Alignment: IoU of the object
@@ -321,6 +322,9 @@ def main() -> None:
     for name, (dy, dx) in {"cycles_shift_right_1px": (0, 1), "cycles_shift_left_1px": (0, -1),
                            "cycles_shift_down_1px": (1, 0), "cycles_shift_up_1px": (-1, 0)}.items():
         align[name] = iou(m_ll, np.roll(m_cy, (dy, dx), axis=(0, 1)))
+    if args.ref_spp < 4096:
+        print(f"NOTE: references at {args.ref_spp} spp, not 4096 (CPU time on the shared machine); their own "
+              "RMSE below says how much they add", flush=True)
     print(f"references: {args.ref_spp} spp each ({n_pass} passes of {args.ref_pass_spp}): lightlab "
           f"{ref_t['lightlab']:.0f} s, Cycles {ref_t['cycles']:.0f} s; own RMSE (half the RMSE between halves): "
           f"lightlab {floor['lightlab']:.4f}, Cycles {floor['cycles']:.4f}; exposure {exposure:.3g} / nit for both",
@@ -349,20 +353,27 @@ def main() -> None:
                 cimg, t_c = cy.render(spp, seed, dn, out)
                 samples[arm][spp]["t"].append(t_c)
                 samples[arm][spp]["e2"].append(rmse(display(cimg, exposure), ref["cycles"]) ** 2)
+            cells = " | ".join(f"{samples[a][spp]['t'][-1]:.2f} s {np.sqrt(samples[a][spp]['e2'][-1]):.4f}" for a in arms)
+            print(f"  repeat {rep + 1}/{args.repeats} spp {spp}: {cells} (lightlab raw, + OIDN, Cycles raw, + OIDN)",
+                  flush=True)
             if rep == 0 and spp == 16:
                 save_png(out / "lightlab_16spp_raw.png", display(img, exposure))
                 save_png(out / "lightlab_16spp_oidn.png", display(den, exposure))
                 save_png(out / "cycles_16spp_oidn.png", display(cimg, exposure))
-            print(f"  repeat {rep + 1}/{args.repeats} spp {spp} done", flush=True)
     cy.close()
 
+    # the reference's own noise is independent of the render's: measured RMSE^2 ~ true^2 + floor^2,
+    # so the read-off uses the RMSE with the engine's own reference error removed in quadrature
+    eng = lambda a: a.split("_")[0]
     table = {a: [{"spp": s, "seconds": float(np.median(samples[a][s]["t"])),
-                  "rmse": float(np.sqrt(np.mean(samples[a][s]["e2"])))} for s in ladder] for a in arms}
+                  "rmse": float(np.sqrt(np.mean(samples[a][s]["e2"]))),
+                  "rmse_less_ref": float(np.sqrt(max(np.mean(samples[a][s]["e2"]) - floor[eng(a)] ** 2, 1e-12)))}
+                 for s in ladder] for a in arms}
     reach = {}
     for a in arms:
         reach[a] = {}
         for target in TARGETS_RMSE:
-            t, how = time_to_rmse([r["seconds"] for r in table[a]], [r["rmse"] for r in table[a]], target)
+            t, how = time_to_rmse([r["seconds"] for r in table[a]], [r["rmse_less_ref"] for r in table[a]], target)
             reach[a][str(target)] = {"seconds": t, "how": how}
     ratios = {}
     for target in TARGETS_RMSE:
@@ -375,15 +386,18 @@ def main() -> None:
         tl, tc = best("lightlab"), best("cycles")
         ratios[f"best@{key}"] = None if tl is None or tc is None else tc / tl
 
-    print(f"\nPer render (median of {args.repeats} over interleaved runs), RMSE of display sRGB vs own reference:")
+    print(f"\nPer render (median of {args.repeats} over interleaved runs), RMSE of display sRGB vs own reference "
+          "(in brackets: less the reference's own error, in quadrature):")
     print("| spp | lightlab raw s | RMSE | lightlab + OIDN s | RMSE | Cycles raw s | RMSE | Cycles + OIDN s | RMSE |")
     print("|---|---|---|---|---|---|---|---|---|")
     for i, s in enumerate(ladder):
-        cells = " | ".join(f"{table[a][i]['seconds']:.2f} | {table[a][i]['rmse']:.4f}" for a in arms)
+        cells = " | ".join(f"{table[a][i]['seconds']:.2f} | {table[a][i]['rmse']:.4f} ({table[a][i]['rmse_less_ref']:.4f})"
+                           for a in arms)
         print(f"| {s} | {cells} |")
     fmt = lambda r: "-" if r["seconds"] is None else f"{r['seconds']:.2f} s" + ("" if r["how"] == "interpolated" else f" ({r['how']})")
     fr = lambda x: "-" if x is None else f"{x:.2f}x"
-    print("\nTime to reach RMSE (display sRGB), and Cycles time / lightlab time (> 1: lightlab faster):")
+    print("\nTime to reach RMSE (display sRGB, less the reference's own error), and Cycles time / lightlab time "
+          "(> 1: lightlab faster):")
     print("| RMSE | lightlab raw | Cycles raw | ratio raw | lightlab + OIDN | Cycles + OIDN | ratio OIDN | ratio best arm each |")
     print("|---|---|---|---|---|---|---|---|")
     for target in TARGETS_RMSE:
