@@ -28,9 +28,11 @@ FLOOR_OF = {pkg: i for i, floor in enumerate(FLOORS) for pkg in floor}
 # Function-body imports allowed: CLI modules (fast --help) and the package's __getattr__, which
 # loads the Python API on first use so that `import lightlab` needs neither Mitsuba nor torch;
 # rendering/denoise.py loads the optional pyoidn only when a recipe asks for OIDN (pyoidn imports
-# torch whenever torch is installed: ~2 s and hundreds of MB in every render process otherwise).
+# torch whenever torch is installed: ~2 s and hundreds of MB in every render process otherwise);
+# eval/vsd.py loads the model renderer (Mitsuba) only when VSD is asked for, so the evaluator and
+# its metric code stay usable and testable without Mitsuba.
 BODY_IMPORTS_ALLOWED = {"cli.py", "bop/cli.py", "eval/cli.py", "models/cli.py", "viz/cli.py", "__init__.py",
-                        "rendering/denoise.py"}
+                        "rendering/denoise.py", "eval/vsd.py"}
 # Upward imports allowed: only that same lazy __getattr__ (lightlab -> api).
 LAZY_UPWARD = {("lightlab", "api")}
 

@@ -42,3 +42,12 @@ def test_import_lightlab_loads_neither_mitsuba_nor_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_the_evaluator_without_vsd_loads_no_mitsuba():
+    """Metrics, matching and the evaluator run without Mitsuba; only VSD renders (eval/vsd.py)."""
+    code = ("import sys, lightlab.eval.api, lightlab.eval.vsd, lightlab.models.study_stats; "
+            "print('mitsuba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.stdout.split() == ["False"]

@@ -27,7 +27,10 @@ import numpy as np
 from lightlab.bop import layout
 from lightlab.errors import DatasetError
 from lightlab.io.atomic import read_json
-from lightlab.rendering.model_depth import ModelDistance, ModelDistanceCaster
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the renderer (Mitsuba) loads only when VSD is computed
+    from lightlab.rendering.model_depth import ModelDistance
 
 VSD_DELTA_MM = 15.0
 # bop_toolkit's own expression for both lists (eval_calc_errors / eval_bop19_pose): its 0.30 is
@@ -142,6 +145,9 @@ class VsdScorer:
         self.diameters_mm = {int(o): float(d) for o, d in diameters_mm.items()}
         self.delta_mm = float(delta_mm)
         self.taus_rel = np.asarray(taus_rel, dtype=np.float64)
+        # Mitsuba is imported only here, so the evaluator without VSD (and every metric test)
+        # runs without it
+        from lightlab.rendering.model_depth import ModelDistanceCaster
         self.caster = ModelDistanceCaster({o: ds.model_mesh_mm(o, "eval") for o in self.diameters_mm}, variant)
         cam = ds.root / layout.CAMERA_JSON
         c = read_json(cam) if cam.is_file() else {}
