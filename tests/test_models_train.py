@@ -374,5 +374,5 @@ def test_train_cli_defaults_are_trainconfig_defaults():
     args = parser.parse_args(["train", "--dataset", "d", "--model", "rgb", "--out", "x.pt"])
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     for name in ("attention", "seed", "width", "steps", "batch", "lr", "threads", "device", "split",
-                 "refiner_steps", "refine_iters"):
+                 "refiner_steps", "refine_iters", "point_conv", "rgbd_backbone"):
         assert getattr(args, name) == defaults[name], name

@@ -2,6 +2,8 @@
 
 - :mod:`.attention`: ECA, SimAM, ``make_attention`` (exact definitions of models.md 2-3).
 - :mod:`.backbone`: ``VGGLite(width, attention, placement)``, VGG11 stages 1-3.
+- :mod:`.odconv`: ``ODConv1d`` (dynamic per-point conv); :mod:`.condensenet`: ``CondenseNetLite``
+  (learned group convs) -- seed 001's RGB-D options.
 - :mod:`.geometry`: Kabsch, Gen6D pose composition, detector decoding, FPS, mean-shift (numpy).
 - :mod:`.rgb`: Detector-Lite + Selector-Lite + composition (Gen6D structure, no refiner).
 - :mod:`.rgbd`: PVN-Lite (PVN3D structure: localiser, per-point RGB + geometry features on an

@@ -28,6 +28,10 @@ def register(subparsers) -> None:
     p.add_argument("--refiner-steps", type=int, default=0,
                    help="rgb: train Refiner-Lite for this many steps after the detector/selector (0: no refiner)")
     p.add_argument("--refine-iters", type=int, default=3, help="rgb: refiner iterations at prediction time")
+    p.add_argument("--point-conv", default="mlp", choices=["mlp", "odconv"],
+                   help="rgbd: per-point convs of the point branch, static 1x1 or seed 001's ODConv (4 dynamic kernels)")
+    p.add_argument("--rgbd-backbone", default="vgg", choices=["vgg", "condensenet"],
+                   help="rgbd: RGB backbone, VGGLite or seed 001's CondenseNet-Lite (learned group convs)")
     p.set_defaults(func=cmd_train)
 
     p = subparsers.add_parser("predict", formatter_class=fmt, help="write a BOP19 results CSV for one split")
@@ -61,7 +65,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(dataset=args.dataset, family=args.model, attention=args.attention, seed=args.seed,
                       width=args.width, steps=args.steps, batch=args.batch, lr=args.lr, split=args.split,
                       device=args.device, threads=args.threads, refiner_steps=args.refiner_steps,
-                      refine_iters=args.refine_iters)
+                      refine_iters=args.refine_iters, point_conv=args.point_conv,
+                      rgbd_backbone=args.rgbd_backbone)
     t0 = time.perf_counter()
     every = max(1, args.steps // 20)
 

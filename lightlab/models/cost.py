@@ -16,16 +16,24 @@ from torch import nn
 
 from lightlab.models.attention import ECA, SimAM
 from lightlab.models.backbone import count_parameters
+from lightlab.models.condensenet import LearnedGroupConv
 from lightlab.models.geometry import compose_pose
 from lightlab.models.rgb import RGBPoseModel
-from lightlab.models.rgbd import POINT_FEATURES, PVNLite, vote_pose
+from lightlab.models.odconv import ODConv1d
+from lightlab.models.rgbd import POINT_CONVS, POINT_FEATURES, RGBD_BACKBONES, PVNLite, vote_pose
 
 SIMAM_FLOPS_PER_ACT = 8  # models.md: ~8 elementwise FLOPs per activation
 ECA_FLOPS_PER_ACT = 2  # one pooled read (add) + one multiply per activation
+# RGB-D options a variant may name (its third element): TrainConfig field -> allowed values
+RGBD_OPTIONS = {"point_conv": POINT_CONVS, "rgbd_backbone": RGBD_BACKBONES}
 
 
 class MacCounter:
-    """Counts MACs of Conv1d/2d/3d and Linear modules and attention FLOPs during forwards."""
+    """Counts MACs of Conv1d/2d/3d and Linear modules and attention FLOPs during forwards.
+
+    ODConv1d: its Linear layers count themselves, plus :meth:`ODConv1d.macs` (kernel mixture,
+    modulation, per-point product). LearnedGroupConv: the connections its mask keeps (the
+    condensed cost; the masked dense conv that runs here computes the same function)."""
 
     def __init__(self, model: nn.Module):
         self.macs = 0
@@ -36,6 +44,10 @@ class MacCounter:
         if isinstance(m, (nn.Conv1d, nn.Conv2d, nn.Conv3d)):
             k = int(np.prod(m.kernel_size))
             self.macs += out.numel() * (m.in_channels // m.groups) * k
+        elif isinstance(m, ODConv1d):
+            self.macs += m.macs(inp[0])
+        elif isinstance(m, LearnedGroupConv):
+            self.macs += (out.numel() // m.out_channels) * int(m.mask.sum())
         elif isinstance(m, nn.Linear):
             self.macs += (out.numel() // m.out_features) * m.in_features * m.out_features
         elif isinstance(m, nn.MultiheadAttention):
@@ -114,27 +126,63 @@ def rgbd_stages(model: PVNLite, frame_hw: tuple[int, int], seed: int = 0) -> dic
             "voting": (lambda: vote_pose(P, kp_off, ct_off, kp_model, np.zeros(3), 100.0), False)}
 
 
+def variant_key(family: str, attention: str, options: dict | None = None) -> str:
+    """Cost-table key of a variant: ``family-attention``, then ``+value`` per RGB-D option given
+    (e.g. ``rgbd-none+odconv``), in :data:`RGBD_OPTIONS` order."""
+    options = options or {}
+    return f"{family}-{attention}" + "".join(f"+{options[k]}" for k in RGBD_OPTIONS if k in options)
+
+
+def _variant_options(variant: tuple, point_conv: str, rgbd_backbone: str) -> dict:
+    """The RGB-D options of a (family, attention[, options]) variant; unknown names or values are
+    a ValueError naming the choices."""
+    family = variant[0]
+    own = dict(variant[2]) if len(variant) > 2 else {}
+    for k, v in own.items():
+        if k not in RGBD_OPTIONS or v not in RGBD_OPTIONS[k]:
+            raise ValueError(f"variant option {k}={v!r}: expected one of "
+                             + "; ".join(f"{n} in {c}" for n, c in RGBD_OPTIONS.items()))
+        if family != "rgbd":
+            raise ValueError(f"variant option {k} applies to the rgbd family, not {family!r}")
+    return {"point_conv": own.get("point_conv", point_conv), "rgbd_backbone": own.get("rgbd_backbone", rgbd_backbone),
+            "own": own}
+
+
 @torch.no_grad()
-def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw=(240, 320), runs: int = 50,
+def measure_variants(variants: list[tuple], width: str = "S", frame_hw=(240, 320), runs: int = 50,
                      threads: int = 1, det_px: int = 128, img_px: int = 128, n_points: int = 512,
                      n_objects: int = 1, seed: int = 0, warmup: int = 5, refiner: bool = False,
-                     refiner_refs: int = 4, refine_iters: int = 3, crop_px: int = 64) -> dict:
+                     refiner_refs: int = 4, refine_iters: int = 3, crop_px: int = 64, point_conv: str = "mlp",
+                     rgbd_backbone: str = "vgg") -> dict:
     """Parameters, MACs and per-stage median latency of every (family, attention) variant.
+
+    A variant may carry a third element, a dict of RGB-D options (``point_conv``,
+    ``rgbd_backbone``) overriding the keyword defaults for that variant; it is keyed by
+    :func:`variant_key` (``rgbd-none+odconv``). CondenseNet-Lite is measured condensed (every
+    learned group conv at its last stage, as after training): MACs count the kept connections,
+    latency is that of the masked dense convs (no index-select conversion).
 
     Timing is interleaved (run i of every variant and stage before run i + 1), so that load
     drift on a shared machine hits all variants alike."""
     torch.set_num_threads(int(threads))
     built = {}
-    for fam, att in variants:
+    for variant in variants:
+        fam, att = variant[0], variant[1]
+        opts = _variant_options(variant, point_conv, rgbd_backbone)
         torch.manual_seed(seed)
         if fam == "rgb":
             m = RGBPoseModel(width, att, det_px=det_px, refiner=refiner, refiner_refs=refiner_refs,
                              refine_iters=refine_iters)
             st = rgb_stages(m, frame_hw, seed=seed)
         else:
-            m = PVNLite(n_objects, width, att, img_px=img_px, n_points=n_points, crop_px=crop_px)
+            m = PVNLite(n_objects, width, att, img_px=img_px, n_points=n_points, crop_px=crop_px,
+                        point_conv=opts["point_conv"], backbone=opts["rgbd_backbone"])
+            m.condense_step(1, 1)  # the trained structure: every condensation stage applied
             st = rgbd_stages(m, frame_hw, seed=seed)
-        built[(fam, att)] = (m, st)
+        key = (fam, att, variant_key(fam, att, opts["own"]))
+        if key in built:
+            raise ValueError(f"variant {key[2]} is listed twice")
+        built[key] = (m, st)
     times = {(v, s): [] for v, (_, st) in built.items() for s in st}
     for i in range(warmup + runs):
         for v, (_, st) in built.items():
@@ -153,10 +201,12 @@ def measure_variants(variants: list[tuple[str, str]], width: str = "S", frame_hw
         res["attn_flops_total"] = sum(x["attn_flops"] for x in res["stages"].values())
         res["latency_ms_total"] = sum(x["latency_ms"] for x in res["stages"].values())
         res.update({"family": v[0], "attention": v[1], "width": width, "threads": threads, "runs": runs})
-        out[f"{v[0]}-{v[1]}"] = res
+        if v[0] == "rgbd":
+            res.update(point_conv=m.point_conv, rgbd_backbone=m.backbone_kind)
+        out[v[2]] = res
     return out
 
 
 def measure_variant(family: str, attention: str, **kw) -> dict:
-    """:func:`measure_variants` for one variant."""
+    """:func:`measure_variants` for one variant (RGB-D options as keywords)."""
     return next(iter(measure_variants([(family, attention)], **kw).values()))

@@ -3,9 +3,9 @@
 Two stages, both in one network (``models.md`` sections 4 and 5.2; issue 12 item 4):
 
 1. **Localiser** (segment first). The whole frame, resized to ``img_px`` wide, goes through the
-   VGGLite RGB backbone; a 2-conv head on its 1/8 map gives per-cell class logits (one class
-   per object + background, trained against the per-cell class fractions of the visible
-   masks). An object's anchor is the probability-weighted centroid of its cells, its depth
+   RGB backbone (VGGLite; CondenseNet-Lite as an option, below); a 2-conv head on its 1/8 map
+   gives per-cell class logits (one class per object + background, trained against the per-cell
+   class fractions of the visible masks). An object's anchor is the probability-weighted centroid of its cells, its depth
    the median depth of those cells' pixels.
 2. **Per-point pose network on an object crop.** A square crop around the anchor, its side
    ``CROP_CONTEXT`` x the object's apparent diameter at the anchor depth (known from the
@@ -30,6 +30,23 @@ Two stages, both in one network (``models.md`` sections 4 and 5.2; issue 12 item
    first and its inliers filter the keypoint votes, then a Kabsch fit of the 8 keypoints + centre
    with the reflection fix.
 
+Seed 001's options (issue 12 item 4; off by default, the study recipe does not use them):
+
+- ``point_conv="odconv"`` (``TrainConfig.point_conv``): the point branch's per-point convs
+  (``point_in`` and both local-max layers' U and V) are :class:`~lightlab.models.odconv.ODConv1d`
+  -- K = 4 candidate kernels mixed and modulated per cloud by attentions from the mean over
+  its points (kernel, output-filter and input-channel axes; the spatial axis is trivial for a
+  1x1 point conv); BN, ReLU and the fusion MLPs are unchanged.
+- ``backbone="condensenet"`` (``TrainConfig.rgbd_backbone``): the RGB backbone (localiser and
+  crop features) is :class:`~lightlab.models.condensenet.CondenseNetLite` -- dense blocks with
+  learned group 1x1 convs (G = 4, condense factor 4) condensed over the first half of training
+  (:meth:`PVNLite.condense_step`, called by the training loop), VGGLite's channel counts.
+
+Differences from the paper: PointNet/EdgeConv-style layers instead of PointNet++ (so ODConv's
+kernel size is 1, not a neighbourhood kernel), no pretrained weights (everything from scratch),
+no group-lasso regulariser and no test-time index-select conversion of CondenseNet (the masked
+dense conv computes the same function).
+
 Loss: 2.0 x focal (gamma 2) on the points' classes + 1.0 x L1 keypoint offsets + 1.0 x L1
 centre offsets (masked to the crop object's points, / (count + 1e-3)) + 1.0 x the localiser's
 cross-entropy.
@@ -44,6 +61,8 @@ from torch import nn
 
 from lightlab.models.attention import make_attention
 from lightlab.models.backbone import VGGLite
+from lightlab.models.condensenet import CondenseNetLite
+from lightlab.models.odconv import ODConv1d
 from lightlab.models.geometry import kabsch, offsets_to_votes
 
 POINT_FEATURES = 9  # xyz (normalised), rgb, camera-frame normal
@@ -51,6 +70,8 @@ CROP_CONTEXT = 1.5  # crop side / the object's apparent diameter
 POINT_RADIUS_D = 1.0  # points farther than this x D from the anchor are not sampled
 LOCAL_K = 16  # neighbours of the local-max layers
 LOCALISER_STRIDE = 8  # the localiser's cells are the backbone's 1/8 map
+POINT_CONVS = ("mlp", "odconv")  # the point branch's per-point convs: static 1x1 or ODConv (seed 001)
+RGBD_BACKBONES = ("vgg", "condensenet")  # the RGB backbone: VGGLite or CondenseNet-Lite (seed 001)
 
 
 def backproject(K: np.ndarray, uv: np.ndarray, depth_mm: np.ndarray) -> np.ndarray:
@@ -80,15 +101,26 @@ def knn_indices(xyz: torch.Tensor, k: int) -> torch.Tensor:
     return d2.topk(min(k, xyz.shape[1]), dim=2, largest=False).indices
 
 
+def make_point_conv(kind: str, cin: int, cout: int, bias: bool = True) -> nn.Module:
+    """A per-point 1x1 conv (B, cin, N) -> (B, cout, N): ``mlp`` a static ``nn.Conv1d``,
+    ``odconv`` an :class:`~lightlab.models.odconv.ODConv1d` (K = 4 input-dependent kernels)."""
+    if kind == "mlp":
+        return nn.Conv1d(cin, cout, 1, bias=bias)
+    if kind == "odconv":
+        return ODConv1d(cin, cout, bias=bias)
+    raise ValueError(f"unknown point conv {kind!r}; expected one of {POINT_CONVS}")
+
+
 class LocalMax(nn.Module):
     """EdgeConv-style local layer: out_i = ReLU(BN(max_{j in kNN(i)} U f_j + V f_i)).
     Equals max_j ReLU(BN(W [f_j - f_i, f_i])) for a positive BN scale, at the cost of two 1x1
-    convs and a gather (no (N, k, C) edge tensor through a conv)."""
+    convs and a gather (no (N, k, C) edge tensor through a conv). With ``conv="odconv"`` U and V
+    are ODConv1d layers (their kernels depend on the cloud; the equivalence holds per cloud)."""
 
-    def __init__(self, cin: int, cout: int):
+    def __init__(self, cin: int, cout: int, conv: str = "mlp"):
         super().__init__()
-        self.u = nn.Conv1d(cin, cout, 1, bias=False)
-        self.v = nn.Conv1d(cin, cout, 1)
+        self.u = make_point_conv(conv, cin, cout, bias=False)
+        self.v = make_point_conv(conv, cin, cout)
         self.bn = nn.BatchNorm1d(cout)
 
     def forward(self, f: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -100,8 +132,8 @@ class LocalMax(nn.Module):
         return torch.relu(self.bn(gathered.max(dim=3).values + self.v(f)))
 
 
-def _mlp(cin: int, cout: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv1d(cin, cout, 1), nn.BatchNorm1d(cout), nn.ReLU())
+def _mlp(cin: int, cout: int, conv: str = "mlp") -> nn.Sequential:
+    return nn.Sequential(make_point_conv(conv, cin, cout), nn.BatchNorm1d(cout), nn.ReLU())
 
 
 class PVNLite(nn.Module):
@@ -109,17 +141,24 @@ class PVNLite(nn.Module):
 
     def __init__(self, n_objects: int, width: str = "S", attention: str = "none",
                  placement: str = "post", n_keypoints: int = 8, img_px: int = 128, n_points: int = 512,
-                 crop_px: int = 64):
+                 crop_px: int = 64, point_conv: str = "mlp", backbone: str = "vgg"):
         super().__init__()
+        if point_conv not in POINT_CONVS:
+            raise ValueError(f"unknown point conv {point_conv!r}; expected one of {POINT_CONVS}")
+        if backbone not in RGBD_BACKBONES:
+            raise ValueError(f"unknown RGB-D backbone {backbone!r}; expected one of {RGBD_BACKBONES}")
         # shared layers first, attention last and from its own seeds (attention.ECA), so the
-        # three variants start with identical shared weights
-        self.backbone = VGGLite(width, "none", placement)
+        # three variants start with identical shared weights (for every backbone / point conv)
+        self.backbone = VGGLite(width, "none", placement) if backbone == "vgg" else CondenseNetLite(width)
+        self.backbone_kind, self.point_conv = backbone, point_conv
         c1, c4, c8 = self.backbone.channels
         self.localiser = nn.Sequential(nn.Conv2d(c8, 64, 3, padding=1), nn.ReLU(), nn.Conv2d(64, n_objects + 1, 1))
         self.rgb_lift = nn.Sequential(nn.Conv2d(c4 + c8, 128, 1), nn.ReLU())
-        self.point_in = _mlp(POINT_FEATURES, 64)
-        self.local1 = LocalMax(64, 64)
-        self.local2 = LocalMax(64, 128)
+        # seed 001's ODConv sits in the point branch only: the per-point geometry convs; the
+        # fusion MLPs stay static
+        self.point_in = _mlp(POINT_FEATURES, 64, point_conv)
+        self.local1 = LocalMax(64, 64, point_conv)
+        self.local2 = LocalMax(64, 128, point_conv)
         self.fuse_local = _mlp(256, 256)
         self.fuse_global = _mlp(256, 256)
         self.fuse_out = nn.Sequential(_mlp(512, 256), _mlp(256, 128))
@@ -135,6 +174,12 @@ class PVNLite(nn.Module):
                  "attn_fuse_out": 128}
         for i, (name, ch) in enumerate(slots.items()):
             setattr(self, name, PointAttention(attention, ch, base * 16 + 8 + i))
+
+    def condense_step(self, step: int, total_steps: int) -> None:
+        """Training hook, called before every step: CondenseNet-Lite's learned group convs
+        reach the condensation stage due at ``step`` of ``total_steps``; a no-op for VGGLite."""
+        if isinstance(self.backbone, CondenseNetLite):
+            self.backbone.condense_step(step, total_steps)
 
     def localise(self, frame_rgb: torch.Tensor) -> torch.Tensor:
         """frame_rgb (B, 3, h, w) in [0, 1] -> per-cell class logits (B, n_classes, h/8, w/8)."""

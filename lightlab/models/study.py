@@ -302,7 +302,8 @@ def _measure_costs(spec, ds, H: int, W: int, tr) -> dict:
     return measure_variants([(v.family, v.attention) for v in spec.variants], tr.width, (H, W), runs=spec.cost.runs,
                             threads=tr.threads, det_px=tr.det_px, img_px=tr.img_px, n_points=tr.n_points,
                             n_objects=len(ds.models_info("eval")), refiner=tr.refiner_steps > 0,
-                            refine_iters=tr.refine_iters, crop_px=tr.crop_px)
+                            refine_iters=tr.refine_iters, crop_px=tr.crop_px, point_conv=tr.point_conv,
+                            rgbd_backbone=tr.rgbd_backbone)
 
 
 def _scored_unit(name: str, udir: Path, res_dir: Path, level_splits) -> tuple[dict, list[str]]:

@@ -100,13 +100,22 @@ class TrainingSpec(_Strict):
                                description="RGB: in-plane rotation of the selector's training crops, deg")
     selector_pretrain_steps: int = Field(_TRAIN_DEFAULTS["selector_pretrain_steps"], ge=0,
                                          description="RGB: steps (within training.steps) training the selector alone")
+    point_conv: Literal["mlp", "odconv"] = Field(
+        _TRAIN_DEFAULTS["point_conv"], description="RGB-D: the point branch's per-point convs, static 1x1 ('mlp') or "
+        "seed 001's ODConv (4 input-dependent kernels); RGB units ignore it")
+    rgbd_backbone: Literal["vgg", "condensenet"] = Field(
+        _TRAIN_DEFAULTS["rgbd_backbone"], description="RGB-D: the RGB backbone, VGGLite or seed 001's CondenseNet-Lite "
+        "(learned group convs condensed over the first half of training); RGB units ignore it")
 
     def train_config(self, dataset: str, variant: "VariantSpec", seed: int, refiner_steps: int) -> TrainConfig:
         """The TrainConfig of one unit: every shared field from this spec, the family's steps,
         and ``refiner_steps`` (the study decides when the refiner is trained). Selector
-        pre-training applies to RGB units only, within their steps."""
+        pre-training applies to RGB units only, within their steps; ``point_conv`` and
+        ``rgbd_backbone`` to RGB-D units only."""
         shared = {name: getattr(self, name) for name in _TRAIN_DEFAULTS if name in type(self).model_fields
                   and name not in ("steps", "refiner_steps", "selector_pretrain_steps")}
+        if variant.family == "rgb":  # RGB-D-only options: an RGB unit is the same model whatever they say
+            shared.update(point_conv=_TRAIN_DEFAULTS["point_conv"], rgbd_backbone=_TRAIN_DEFAULTS["rgbd_backbone"])
         steps = family_steps(self, variant.family)
         pretrain = min(self.selector_pretrain_steps, steps) if variant.family == "rgb" else 0
         return TrainConfig(dataset=dataset, family=variant.family, attention=variant.attention, seed=seed,

@@ -35,7 +35,7 @@ from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z, vie
 from lightlab.models.rgb import (SELECTOR_KINDS, SELECTOR_LOSSES, RGBPoseModel, build_references, detector_loss, detector_targets,
                                  estimate_rgb, selector_loss)
 from lightlab.models.refiner import CELL_PX, perturb_pose, refine_inputs, refiner_loss, refine_targets
-from lightlab.models.rgbd import PVNLite, localiser_loss, pvn_loss
+from lightlab.models.rgbd import POINT_CONVS, RGBD_BACKBONES, PVNLite, localiser_loss, pvn_loss
 from lightlab.models.rgbd_data import InstanceMaps, crop_batch, estimate_rgbd, localiser_batch, training_items
 from lightlab.plan.seeding import refiner_seed_sequence
 
@@ -85,6 +85,12 @@ class TrainConfig:
     selector_pretrain_steps: int = 0
     # train on the first N images of the split only (0: all); for feasibility checks on a handful
     train_images: int = 0
+    # RGB-D options of seed 001 (issue 12 item 4; the study recipe keeps the defaults): the point
+    # branch's per-point convs "mlp" (static 1x1) or "odconv" (ODConv, K = 4 dynamic kernels), and
+    # the RGB backbone "vgg" (VGGLite) or "condensenet" (CondenseNet-Lite, learned group convs
+    # condensed over the first half of the steps)
+    point_conv: str = "mlp"
+    rgbd_backbone: str = "vgg"
 
     def validate(self) -> None:
         if self.family not in FAMILIES:
@@ -94,6 +100,16 @@ class TrainConfig:
         if self.width not in ("XS", "S", "M"):
             raise LightlabError("unknown width", where="--width", expected="XS | S | M", found=self.width)
         check_device(self.device)
+        if self.point_conv not in POINT_CONVS:
+            raise LightlabError("unknown point conv", where="point_conv (--point-conv)",
+                                expected=" | ".join(POINT_CONVS), found=str(self.point_conv))
+        if self.rgbd_backbone not in RGBD_BACKBONES:
+            raise LightlabError("unknown RGB-D backbone", where="rgbd_backbone (--rgbd-backbone)",
+                                expected=" | ".join(RGBD_BACKBONES), found=str(self.rgbd_backbone))
+        if self.family == "rgb" and (self.point_conv, self.rgbd_backbone) != (POINT_CONVS[0], RGBD_BACKBONES[0]):
+            raise LightlabError("point_conv and rgbd_backbone are RGB-D options", where="point_conv/rgbd_backbone",
+                                expected=f"family rgbd, or {POINT_CONVS[0]}/{RGBD_BACKBONES[0]} for rgb",
+                                found=f"family rgb with {self.point_conv}/{self.rgbd_backbone}")
         if self.refiner_steps < 0 or self.refine_iters < 1 or self.refiner_refs < 1:
             raise LightlabError("refiner settings out of range", where="--refiner-steps/--refine-iters",
                                 expected="refiner steps >= 0, iterations >= 1",
@@ -161,7 +177,7 @@ def build_model(cfg: TrainConfig, n_objects: int) -> torch.nn.Module:
                             refiner=cfg.refiner_steps > 0, refiner_refs=cfg.refiner_refs,
                             refine_iters=cfg.refine_iters, selector=cfg.selector, n_objects=n_objects)
     return PVNLite(n_objects, cfg.width, cfg.attention, cfg.placement, img_px=cfg.img_px, n_points=cfg.n_points,
-                   crop_px=cfg.crop_px)
+                   crop_px=cfg.crop_px, point_conv=cfg.point_conv, backbone=cfg.rgbd_backbone)
 
 
 # ---------------------------------------------------------------------------- RGB batches
@@ -314,6 +330,7 @@ def train(cfg: TrainConfig, progress: Callable[[int, float], None] | None = None
                               cfg.sel_refs_per_step, cfg.sel_rot_deg), cfg.device)
             loss = rgb_step_loss(model, b, cfg.selector_loss, selector_only=step < cfg.selector_pretrain_steps)
         else:
+            model.condense_step(step, cfg.steps)  # CondenseNet-Lite's condensation schedule (VGG: no-op)
             loss = rgbd_step_loss(model, _to(crop_batch(model, frames, objects, cls_of, maps, items, rng, cfg.batch),
                                              cfg.device),
                                   _to(localiser_batch(model, frames, cls_of, maps, usable, rng,
@@ -508,6 +525,9 @@ def read_checkpoint(path: str | Path) -> dict:
 
 
 def _model_from_checkpoint(ckpt: dict) -> tuple[torch.nn.Module, dict]:
+    """The model of a checkpoint dict (eval mode). Config keys added since a checkpoint was
+    written (``point_conv``, ``rgbd_backbone``) take TrainConfig's defaults, the model those
+    checkpoints were trained as."""
     cfg = TrainConfig(**ckpt["config"])
     torch.manual_seed(cfg.seed)
     model = build_model(cfg, len(ckpt["objects"]))
