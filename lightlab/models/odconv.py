@@ -2,9 +2,9 @@
 as a 1x1 convolution over the N points of a cloud, seed 001's point-branch convolution.
 
 ODConv replaces a static kernel W by a per-sample mixture of K candidate kernels W_1..W_K,
-modulated along every axis of the kernel space:
+modulated along every axis of the kernel space; for a 1x1 kernel (cout, cin):
 
-    W_eff(x) = sum_k a_k(x) * (a_f(x) [outer] a_c(x) [elementwise] a_s(x)) * W_k
+    W_eff(x)[o, i] = a_f(x)[o] * a_c(x)[i] * sum_k a_k(x)[k] * W_k[o, i]
 
 with four attentions computed from one squeeze of the input: a global mean over the points
 (ODConv's global average pool) -> FC (cin -> hidden, ``hidden = max(cin * reduction, 16)``) -> ReLU
