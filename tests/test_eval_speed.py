@@ -152,4 +152,4 @@ def test_bootstrap_median_by_matrix_product_equals_the_running_sum(n_units, n_cl
     W = S.bootstrap_weights(n_clusters, 500, rng)
     for vals in (rng.normal(size=n_units), np.round(rng.normal(size=n_units), 1),
                  np.where(rng.random(n_units) < 0.3, np.inf, rng.random(n_units))):
-        assert np.array_equal(api._weighted_median_reps(vals, cid, W), _weighted_median_reps_gather(vals, W[:, cid]))
+        assert np.array_equal(S.bootstrap_weighted_medians(vals, cid, W), _weighted_median_reps_gather(vals, W[:, cid]))
