@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lightlab.eval import api
 from lightlab.eval import metrics as M
 from lightlab.eval import stats as S
 from lightlab.eval.matching import ModelData, pair_errors

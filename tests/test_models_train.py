@@ -284,6 +284,10 @@ def test_study_adds_a_refiner_to_finished_units(toy, tmp_path):
     bad.write_text(bad.read_text().replace("steps: 2,", "steps: 3,"))
     with pytest.raises(LightlabError, match="other settings"):
         run_study(bad, out, log=lambda m: None, allow_external_paths=True)
+    bad.write_text(recipe("").read_text().replace("n_points: 64", "n_points: 96"))
+    with pytest.raises(LightlabError, match="other settings") as ei:  # any model setting, not only steps
+        run_study(bad, out, log=lambda m: None, allow_external_paths=True)
+    assert "training.n_points" in str(ei.value) and "n_points 96" in str(ei.value)
 
 
 def test_cli_train_and_predict(toy, tmp_path, capsys):

@@ -14,6 +14,7 @@ RGB selector's top-1 on ground-truth crops) -> cost table measured in this run -
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import multiprocessing as mp
@@ -131,6 +132,14 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
                     raise LightlabError("study unit was trained with other settings", file=str(udir / "done.json"),
                                         where="training.steps", expected=f"{family_steps(tr, v.family)} steps",
                                         found=f"{done.get('steps')} steps; use a new --out, or delete {udir}")
+                if "config" in done:  # records since 2026-12-16 hold every setting that shapes the model
+                    changed = _changed_settings(done["config"], tr.train_config(str(ds_dir), v, seed, want_refiner))
+                    if changed:
+                        raise LightlabError("study unit was trained with other settings", file=str(udir / "done.json"),
+                                            where="training." + changed[0][0],
+                                            expected=", ".join(f"{k} {b!r}" for k, _, b in changed),
+                                            found=", ".join(f"{k} {a!r}" for k, a, _ in changed)
+                                            + f"; use a new --out, or delete {udir}")
                 have = _refiner_state(done.get("refiner_steps"), done.get("refine_iters"))
                 want = _refiner_state(want_refiner, tr.refine_iters)
                 if have == want:
@@ -463,6 +472,24 @@ def _train_unit_logged(item) -> float:
     return time.perf_counter() - t0
 
 
+# TrainConfig fields that do not change a unit's model: where the data lie, how many threads or
+# which device ran it, and the refiner (compared on its own, as it can be added to a finished unit)
+_NOT_MODEL_SETTINGS = ("dataset", "threads", "device", "refiner_steps", "refine_iters")
+
+
+def _unit_settings(cfg) -> dict:
+    """The settings of a unit's TrainConfig that shape its model (JSON-able)."""
+    return {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _NOT_MODEL_SETTINGS}
+
+
+def _changed_settings(recorded: dict, cfg) -> list[tuple[str, object, object]]:
+    """``(field, recorded, wanted)`` for every model setting that differs; a field the record
+    lacks (added later) counts as its default."""
+    want = _unit_settings(cfg)
+    defaults = {f.name: f.default for f in dataclasses.fields(cfg)}
+    return [(k, recorded.get(k, defaults.get(k)), w) for k, w in want.items() if recorded.get(k, defaults.get(k)) != w]
+
+
 def _refiner_state(steps, iters) -> tuple:
     """(refiner steps, test iterations) as compared on resume; (0, None) without a refiner
     (records written before the refiner existed have neither key)."""
@@ -499,7 +526,8 @@ def _train_unit(item, log=None) -> str:
         save_checkpoint(_portable(ck, udir), udir / "model.pt")
         rec = {"train_time_s": ck["train_time_s"], "loss_first": ck["losses"][0], "loss_last": ck["losses"][-1],
                "loss_first10": float(np.mean(ck["losses"][:10])), "loss_last10": float(np.mean(ck["losses"][-10:])),
-               "versions": ck["versions"], "steps": cfg.steps, "refiner_steps": 0}
+               "versions": ck["versions"], "steps": cfg.steps, "refiner_steps": 0,
+               "config": _unit_settings(cfg)}
         atomic_write_json(udir / "done.json", rec, pretty=True)
     rec = read_json(udir / "done.json")
     if _refiner_state(rec.get("refiner_steps"), rec.get("refine_iters")) != _refiner_state(cfg.refiner_steps,

@@ -224,6 +224,9 @@ def _manifest(root: Path) -> dict:
 
 def finalize(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.UnitKey]) -> None:
     """Write the dataset-level files once every unit of ``units`` is done."""
+    # a worker killed mid-write during this run (Ray retries it) leaves its temporary file:
+    # the start-of-run sweep came before it, so sweep again before the manifest is written
+    sweep_temp_files(root)
     ds = BopDataset(root)
     split = _targets_split(plan, units)
     scene_ids = [sid for sid in ds.scene_ids(split)] if split in ds.splits() else []
