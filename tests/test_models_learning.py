@@ -94,12 +94,16 @@ def test_localiser_anchor_is_the_weighted_centroid():
     assert cells.sum() == 1 and np.isfinite(xy).all()
 
 
-def test_rgbd_variants_share_everything_but_the_attention():
+@pytest.mark.parametrize("point_conv,backbone", [("mlp", "vgg"), ("odconv", "vgg"), ("mlp", "condensenet"),
+                                                 ("odconv", "condensenet")])
+def test_rgbd_variants_share_everything_but_the_attention(point_conv, backbone):
+    """For the default network and each option (ODConv point features, CondenseNet-Lite)."""
     setup_determinism(0, 1)
     models = {}
     for kind in ("none", "eca", "simam"):
         torch.manual_seed(7)
-        models[kind] = PVNLite(2, "XS", kind, img_px=64, n_points=32, crop_px=32)
+        models[kind] = PVNLite(2, "XS", kind, img_px=64, n_points=32, crop_px=32, point_conv=point_conv,
+                               backbone=backbone)
     base = models["none"].state_dict()
     for kind in ("eca", "simam"):
         sd = models[kind].state_dict()

@@ -14,7 +14,7 @@ from lightlab.models.cost import MacCounter, measure_variants, variant_key
 from lightlab.models.odconv import ODConv1d
 from lightlab.models.rgbd import PVNLite
 from lightlab.models.train import (TrainConfig, _model_from_checkpoint, load_checkpoint, predict, save_checkpoint,
-                                   setup_determinism, train)
+                                   train)
 from lightlab.testing.toy_pose_data import write_toy_dataset
 
 OPTIONS = [("odconv", "vgg"), ("mlp", "condensenet"), ("odconv", "condensenet")]
@@ -161,21 +161,10 @@ def test_condensenet_lite_interface():
 
 
 # ---------------------------------------------------------------------------- PVN-Lite with the options
-@pytest.mark.parametrize("point_conv,backbone", OPTIONS)
-def test_rgbd_option_variants_share_everything_but_the_attention(point_conv, backbone):
-    setup_determinism(0, 1)
-    models = {}
-    for kind in ("none", "eca", "simam"):
-        torch.manual_seed(7)
-        models[kind] = PVNLite(2, "XS", kind, img_px=64, n_points=32, crop_px=32, point_conv=point_conv,
-                               backbone=backbone)
-    base = models["none"].state_dict()
-    for kind in ("eca", "simam"):
-        sd = models[kind].state_dict()
-        assert all(torch.equal(base[k], sd[k]) for k in base)
-        extra = set(sd) - set(base)
-        assert all(k.startswith("attn_") for k in extra) and (bool(extra) == (kind == "eca"))
-    n_odconv = sum(isinstance(m, ODConv1d) for m in models["none"].modules())
+@pytest.mark.parametrize("point_conv", ["mlp", "odconv"])
+def test_odconv_sits_in_the_point_branch_only(point_conv):
+    model = PVNLite(2, "XS", "none", img_px=64, n_points=32, crop_px=32, point_conv=point_conv)
+    n_odconv = sum(isinstance(m, ODConv1d) for m in model.modules())
     assert n_odconv == (5 if point_conv == "odconv" else 0)  # point_in + U/V of both local layers
 
 
