@@ -29,4 +29,4 @@ def test_disabled_prints_nothing(capsys):
 
 
 def test_durations_read_as_clock_times():
-    assert P._duration(65) == "1:05" and P._duration(3725) == "1:02:05" and P._duration(float("nan")) == "?"
+    assert P.format_duration(65) == "1:05" and P.format_duration(3725) == "1:02:05" and P.format_duration(float("nan")) == "?"

@@ -44,7 +44,7 @@ from lightlab.models.diagnostics import selector_top1
 from lightlab.models.study_stats import detection_summary, family_statistics, preregistered
 from lightlab.models.study_spec import DATASET_NAME, family_steps, load_study, method_name
 from lightlab.models.train import load_checkpoint, predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
-from lightlab.pipeline.progress import _duration
+from lightlab.pipeline.progress import format_duration
 from lightlab.pipeline.run import render_recipe
 
 
@@ -155,6 +155,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             for item in todo:
                 _train_unit(item, log)
     units = {}
+    test_frames: dict = {}  # test split -> frames, shared by the RGB units' selector diagnostics
     for v in spec.variants:
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
@@ -170,7 +171,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
                            "gates": gates, **rec}
             if v.family == "rgb":
                 units[name]["selector"] = _selector_diagnostics(name, udir, ds_dir, level_splits, tr.threads, log,
-                                                                recompute=not score_only)
+                                                                recompute=not score_only, frames_cache=test_frames)
     log("training and prediction done")
 
     # 3. the evaluator's report per (family, seed), baseline = that family's 'none' of the seed
@@ -265,11 +266,8 @@ SEED_AGGREGATION = ("mean over seeds; intervals from a crossed bootstrap that re
 def _relative(path: Path, base: Path) -> str:
     """``path`` relative to ``base`` when it lies inside it (so a study folder can move and a
     resumed study writes the same bytes), else absolute."""
-    try:
-        return Path(os.path.relpath(Path(path).resolve(), Path(base).resolve())).as_posix() \
-            if Path(path).resolve().is_relative_to(Path(base).resolve()) else str(Path(path).resolve())
-    except ValueError:
-        return str(Path(path).resolve())
+    path, base = Path(path).resolve(), Path(base).resolve()
+    return path.relative_to(base).as_posix() if path.is_relative_to(base) else str(path)
 
 
 def _code_version() -> dict:
@@ -343,10 +341,12 @@ def _seed_rows(evals: dict, v, seeds: list[int], metric: str, level: str) -> lis
 
 
 def _selector_diagnostics(name: str, udir: Path, ds_dir, level_splits, threads: int, log=None,
-                          max_targets: int = 200, recompute: bool = True) -> dict | None:
+                          max_targets: int = 200, recompute: bool = True,
+                          frames_cache: dict | None = None) -> dict | None:
     """RGB: the selector's top-1 viewpoint accuracy on ground-truth crops per test level
     (``units/<name>/selector.json``, redone when ``model.pt`` changes). ``recompute=False``
-    (score-only) returns the stored record as it is, or ``None``."""
+    (score-only) returns the stored record as it is, or ``None``. ``frames_cache`` (split ->
+    frames) lets every unit of a study read and decode the same test images once."""
     model_path = Path(udir) / "model.pt"
     path = Path(udir) / "selector.json"
     if not recompute:
@@ -359,7 +359,11 @@ def _selector_diagnostics(name: str, udir: Path, ds_dir, level_splits, threads: 
     torch.set_num_threads(threads)
     model, ckpt = load_checkpoint(model_path)
     ds = BopDataset(ds_dir)
-    levels = {lv: selector_top1(model, ckpt, load_frames(ds, sp), max_targets) for sp, lv in level_splits}
+    cache = {} if frames_cache is None else frames_cache
+    for sp, _ in level_splits:
+        if sp not in cache:
+            cache[sp] = load_frames(ds, sp)
+    levels = {lv: selector_top1(model, ckpt, cache[sp], max_targets) for sp, lv in level_splits}
     atomic_write_json(path, {"checkpoint_sha256": sha, "max_targets": max_targets, "levels": levels}, pretty=True)
     if log:
         log(f"[{name}] selector top-1 on ground-truth crops: " +
@@ -415,7 +419,7 @@ def _run_units_parallel(todo: list, workers: int, log_dir: Path, log) -> None:
                     raise LightlabError("a study unit failed", file=str(log_dir / f"{name}.log"), where=name,
                                         expected="the unit to train and predict",
                                         found=f"{type(e).__name__}: {str(e).strip()[:300]}") from e
-                log(f"[{name}] done in {_duration(finished[name])}")
+                log(f"[{name}] done in {format_duration(finished[name])}")
             log(_status_line(todo, finished, family, log_dir, workers, time.perf_counter() - t0))
 
 
@@ -444,19 +448,14 @@ def _status_line(todo: list, finished: dict[str, float], family: dict[str, str],
         else:
             waiting.append(name)
     fallback = float(np.mean(list(mean.values()))) if mean else None
-    rough = False
-    for name in waiting:
-        cost = mean.get(family[name])
-        if cost is None:
-            cost, rough = fallback, True
-        if cost is None:
-            return (f"units {len(finished)}/{len(todo)} done, {len(running)} running, {len(waiting)} waiting, "
-                    f"elapsed {_duration(elapsed_s)}, ETA ?" + "".join(f" | {r}" for r in running))
-        remaining += cost
-    eta = remaining / max(1, workers)
+    rough = any(family[n] not in mean for n in waiting)
+    if waiting and fallback is None:
+        eta = "?"
+    else:
+        remaining += sum(mean.get(family[n], fallback) for n in waiting)
+        eta = ("~" if rough else "") + format_duration(remaining / max(1, workers))
     return (f"units {len(finished)}/{len(todo)} done, {len(running)} running, {len(waiting)} waiting, "
-            f"elapsed {_duration(elapsed_s)}, ETA {'~' if rough else ''}{_duration(eta)}"
-            + "".join(f" | {r}" for r in running))
+            f"elapsed {format_duration(elapsed_s)}, ETA {eta}" + "".join(f" | {r}" for r in running))
 
 
 def _train_unit_logged(item) -> float:

@@ -19,7 +19,8 @@ PLAIN_LINE_MIN_S = 10.0
 HEARTBEAT_S = 30.0
 
 
-def _duration(seconds: float) -> str:
+def format_duration(seconds: float) -> str:
+    """``1:02:03`` / ``2:03`` for a time in s; ``?`` when unknown (NaN or inf)."""
     if seconds != seconds or seconds == float("inf"):
         return "?"
     seconds = int(round(seconds))
@@ -53,8 +54,8 @@ class ProgressReporter:
         eta = (self.total - self.done) / rate if rate > 0 else float("nan")
         units = "" if self.units is None else \
             f"units {self.units[0]} done, {self.units[1]} running, {self.units[2]} failed; "
-        return (f"{units}{self.done}/{self.total} images, {rate:.2f} img/s, elapsed {_duration(elapsed)}, "
-                f"ETA {_duration(eta)}")
+        return (f"{units}{self.done}/{self.total} images, {rate:.2f} img/s, elapsed {format_duration(elapsed)}, "
+                f"ETA {format_duration(eta)}")
 
     def set_units(self, done: int, running: int, failed: int) -> None:
         """Unit counts shown before the image counts (bar: at once; plain lines: at the next line)."""
