@@ -46,3 +46,11 @@ eval:
   primary_metric: ad_0.1d
   secondary_metrics: [ad_auc_0.1d, rot_15deg, rot_30deg, add_auc_10cm, te_median_mm, re_median_deg]
 cost: {runs: 50}
+# The secondary stress condition (issue 12, item 2; added 2026-12-16 after the pre-registered run,
+# outside the pre-registered family): the same test poses under a fixed exposure metered once at L3,
+# so L1 is ~6.6 stops under-exposed and L5 ~6.6 stops over (clipped). Same trained units.
+stress:
+  - name: fixed
+    overrides: {camera.exposure.mode: fixed}
+    description: "Fixed exposure metered once at the reference level (a camera without auto exposure): dark, noisy
+      images at L1-L2, clipped ones at L4-L5."

@@ -16,3 +16,6 @@ training: {width: XS, steps: {rgb: 12, rgbd: 12}, batch: 4, lr: 0.001, threads: 
            refiner_steps: 4}
 eval: {n_boot: 500, boot_seed: 0, primary_metric: ad_0.1d, secondary_metrics: [ad_auc_0.1d, rot_15deg, rot_30deg]}
 cost: {runs: 50}
+# the secondary camera condition: the same test poses with per-image auto exposure (the dataset's is fixed)
+stress:
+  - {name: auto, overrides: {camera.exposure.mode: auto}, description: Per-image auto exposure.}

@@ -322,7 +322,16 @@ def test_study_quick_recipe_renders_and_runs(tmp_path):
     assert len(res["units"]) == 12 and (tmp_path / "sq" / "study_report.md").is_file()
     # the quick study refines its RGB poses: the refiner is trained, timed and stated in the report
     assert "refiner" in res["timing"]["costs"]["rgb-none"]["stages"]
-    assert "refined by Refiner-Lite (4 training steps)" in (tmp_path / "sq" / "study_report.md").read_text()
+    report = (tmp_path / "sq" / "study_report.md").read_text()
+    assert "refined by Refiner-Lite (4 training steps)" in report
+    # the recipe's stress condition: the same units on the same test poses under auto exposure,
+    # scored alike, and the clipped object pixels of both camera conditions
+    auto = res["stress"]["auto"]
+    assert set(auto["aggregate"]) == set(res["aggregate"]) and auto["dataset"] == "stress/auto"
+    assert auto["aggregate"]["rgbd-eca"]["levels"]["L3"]["diff_vs_baseline"] is not None
+    assert set(res["data"]) == {"main", "auto"} and set(res["data"]["auto"]) == {f"test_L{i}" for i in range(1, 6)}
+    assert (tmp_path / "sq" / "results-auto" / "rgbdnones0_lightlab-test-L5.csv").is_file()
+    assert "## Stress condition `auto` (secondary)" in report and "## Camera conditions" in report
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on machines without CUDA")

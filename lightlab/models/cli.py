@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from lightlab.errors import LightlabError
+
 
 def register(subparsers) -> None:
     """Add the models' sub-commands; each handler is stored as ``func``."""
@@ -41,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="CSV", help="e.g. ecaS_lightlab-test-L3.csv")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"], help="where to run the model")
+    p.add_argument("--icp-iters", type=int, default=0,
+                   help="rgbd: refine each voted pose by this many point-to-plane ICP iterations against the depth "
+                        "points the network segments (PVN3D+ICP; 20 converges on the study data)")
     p.set_defaults(func=cmd_predict)
 
     p = subparsers.add_parser("study", help="baseline vs ECA vs SimAM across light levels (resumable)")
@@ -52,6 +57,9 @@ def register(subparsers) -> None:
                    help="train and predict nothing: recompute the statistics and report from the results CSVs in "
                         "OUT/results and the units' records (a committed result folder, without checkpoints)")
     p.add_argument("--dataset", metavar="DIR", help="a rendered copy of the study's dataset, instead of OUT/dataset")
+    p.add_argument("--stress-dataset", metavar="NAME=DIR", action="append", default=[],
+                   help="a rendered copy of the dataset of the recipe's stress condition NAME, instead of "
+                        "OUT/stress/NAME (repeatable)")
     p.set_defaults(func=cmd_study)
 
 
@@ -85,7 +93,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_predict(args: argparse.Namespace) -> int:
     from lightlab.models.train import predict
 
-    s = predict(args.checkpoint, args.dataset, args.split, args.out, threads=args.threads, device=args.device)
+    s = predict(args.checkpoint, args.dataset, args.split, args.out, threads=args.threads, device=args.device,
+                icp_iters=args.icp_iters)
     _log(f"{args.out}: {s['n_estimates']} estimates for {s['n_targets']} targets of {args.split}")
     return 0
 
@@ -93,7 +102,14 @@ def cmd_predict(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace) -> int:
     from lightlab.models.study import run_study
 
+    stress_dirs = {}
+    for item in args.stress_dataset:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise LightlabError("bad --stress-dataset value", where="--stress-dataset",
+                                expected="NAME=DIR, NAME a stress condition of the study recipe", found=item)
+        stress_dirs[name] = path
     res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths,
-                    score_only=args.score_only, dataset_dir=args.dataset)
+                    score_only=args.score_only, dataset_dir=args.dataset, stress_dataset_dirs=stress_dirs)
     _log(f"report: {args.out}/study_report.md ({res['timing']['wall_s']:.0f} s)")
     return 0

@@ -39,7 +39,9 @@ from lightlab.io.atomic import (atomic_write_bytes, atomic_write_json, atomic_wr
                                 read_png)
 from lightlab.models.cost import measure_variants
 from lightlab.models.kernels import kernel_status
-from lightlab.models.data import load_frames
+from lightlab.bop import layout
+from lightlab.models.data import load_frames, load_objects
+from lightlab.models.data_stats import split_stats
 from lightlab.models.diagnostics import selector_top1
 from lightlab.models.study_stats import detection_summary, family_statistics, preregistered
 from lightlab.models.study_spec import DATASET_NAME, family_steps, load_study, method_name
@@ -65,7 +67,8 @@ def _study_file(study_path: Path, where: str, value: str, allow_external_paths: 
 
 
 def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_external_paths: bool = False,
-              score_only: bool = False, dataset_dir: str | Path | None = None) -> dict:
+              score_only: bool = False, dataset_dir: str | Path | None = None,
+              stress_dataset_dirs: dict[str, str | Path] | None = None) -> dict:
     """Run (or resume) a study; returns the ``study.json`` content plus ``timing``. The study
     file is validated in full (metric names and pre-registered levels included) before anything
     is rendered or trained. The dataset recipe or folder it names must lie inside the study
@@ -75,7 +78,14 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     from the results CSVs (and their ``.gates.json``) in ``out_dir/results`` and the units'
     ``done.json`` / ``selector.json`` -- what a committed result folder keeps, without
     checkpoints. ``dataset_dir``: a rendered copy of the study's dataset to use instead of
-    ``out_dir/dataset`` (the render is deterministic, so any copy gives the same numbers)."""
+    ``out_dir/dataset`` (the render is deterministic, so any copy gives the same numbers).
+    ``stress_dataset_dirs``: the same for the ``stress`` conditions' datasets, by name (default
+    ``out_dir/stress/<name>``, rendered when missing).
+
+    Each ``stress`` condition renders the dataset recipe once more with its overrides (its test
+    poses must equal the main dataset's: checked), predicts every unit on it into
+    ``results-<name>`` and scores it like the main condition (``eval-<name>``, ``stress`` in
+    study.json): a secondary analysis, outside the pre-registered family."""
     study_path = Path(study_path)
     spec = load_study(study_path)
     out = Path(out_dir)
@@ -109,6 +119,14 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
         else:
             log(f"reusing rendered dataset {ds_dir}")
     ds = BopDataset(ds_dir)
+    unknown = sorted(set(stress_dataset_dirs or {}) - {c.name for c in spec.stress})
+    if unknown:
+        raise LightlabError("no such stress condition in the study recipe", file=str(study_path),
+                            where="--stress-dataset", expected=", ".join(c.name for c in spec.stress) or "none "
+                            "(the recipe has no stress conditions)", found=", ".join(unknown))
+    stress_ds = {c.name: _stress_dataset(spec, c, study_path, out, ds_dir, allow_external_paths, score_only,
+                                         (stress_dataset_dirs or {}).get(c.name), log)
+                 for c in spec.stress}
     test_splits = sorted(s for s in ds.splits() if s.startswith("test_"))
     if not test_splits:
         raise LightlabError("dataset has no test_* splits", file=str(ds_dir), expected="test_L1 .. test_L5",
@@ -120,6 +138,14 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
 
     # 2. train + predict, resumable per unit (a unit = one (variant, seed))
     tr = spec.training
+    split_levels = list(zip(test_splits, levels))
+
+    def prediction_sets(family: str) -> list[tuple[str, str, list, int]]:
+        """(dataset, results folder, [(split, level)], ICP iterations) a unit is predicted on."""
+        icp = tr.icp_iters if family == "rgbd" else 0
+        return [(str(ds_dir), str(out / "results"), split_levels, icp)] + [
+            (str(d), str(out / f"results-{c}"), split_levels, icp) for c, d in stress_ds.items()]
+
     todo = []
     for v in spec.variants if not score_only else []:
         for seed in spec.seeds:
@@ -143,11 +169,15 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
                 have = _refiner_state(done.get("refiner_steps"), done.get("refine_iters"))
                 want = _refiner_state(want_refiner, tr.refine_iters)
                 if have == want:
-                    log(f"[{name}] trained (resumed)")
-                    continue
-                log(f"[{name}] trained; its refiner (steps, iterations) changes from {have} to {want}")
+                    stale = _stale_predictions(name, udir, prediction_sets(v.family))
+                    if not stale:
+                        log(f"[{name}] trained and predicted (resumed)")
+                        continue
+                    log(f"[{name}] trained (resumed); {stale} predictions to (re)do")
+                else:
+                    log(f"[{name}] trained; its refiner (steps, iterations) changes from {have} to {want}")
             cfg = tr.train_config(str(ds_dir), v, seed, want_refiner)
-            todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
+            todo.append((name, cfg, str(udir), prediction_sets(v.family)))
     if todo:
         if tr.workers > 1 and len(todo) > 1:
             _run_units_parallel(todo, tr.workers, out / "logs", log)
@@ -155,22 +185,27 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             for item in todo:
                 _train_unit(item, log)
     units = {}
+    stress_files: dict[str, dict[str, list[str]]] = {c: {} for c in stress_ds}  # condition -> unit -> CSVs
     test_frames: dict = {}  # test split -> frames, shared by the RGB units' selector diagnostics
     for v in spec.variants:
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
             udir = out / "units" / name
-            level_splits = list(zip(test_splits, levels))
+            sets = prediction_sets(v.family)
             if score_only:
-                rec, files = _scored_unit(name, udir, out / "results", level_splits)
+                rec, files = _scored_unit(name, udir, out / "results", split_levels)
+                for c in stress_ds:
+                    stress_files[c][name] = _scored_unit(name, udir, out / f"results-{c}", split_levels)[1]
             else:
                 rec = read_json(udir / "done.json")
-                files = _predict_unit(name, udir, ds_dir, out / "results", level_splits, tr.threads, log)
+                files, *more = [_predict_unit(name, udir, d, r, ls, tr.threads, log, icp) for d, r, ls, icp in sets]
+                for c, f in zip(stress_ds, more):
+                    stress_files[c][name] = f
             gates = {lv: read_json(str(f) + ".gates.json")["gates"] for f, lv in zip(files, levels)}
             units[name] = {"family": v.family, "attention": v.attention, "seed": seed, "files": files,
                            "gates": gates, **rec}
             if v.family == "rgb":
-                units[name]["selector"] = _selector_diagnostics(name, udir, ds_dir, level_splits, tr.threads, log,
+                units[name]["selector"] = _selector_diagnostics(name, udir, ds_dir, split_levels, tr.threads, log,
                                                                 recompute=not score_only, frames_cache=test_frames)
     log("training and prediction done")
 
@@ -209,16 +244,38 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     selector = {f"{v.family}-{v.attention}": _selector_summary([units[method_name(v.family, v.attention, s)]
                                                                 for s in spec.seeds], level_ids)
                 for v in spec.variants if v.family == "rgb"}
-    agg, secondary = {}, {m: {} for m in metric_names[1:]}
-    for v in spec.variants:
-        key = f"{v.family}-{v.attention}"
-        st = fam_stats[v.family]["variants"][v.attention]
-        for m in metric_names[1:]:
-            secondary[m][key] = {lv: st["levels"][lv][m] for lv in level_ids}
-        agg[key] = {"family": v.family, "attention": v.attention,
-                    "levels": {lv: st["levels"][lv][pm] | {"per_seed_evaluator": _seed_rows(evals, v, spec.seeds, pm, lv)}
-                               for lv in level_ids},
-                    "drops": {k: d[pm] for k, d in st["drops"].items()}}
+    agg, secondary = _aggregate(spec, fam_stats, evals, metric_names, level_ids)
+
+    # 4b. the stress conditions: the same units on the same test poses under another camera
+    #     condition, scored alike (secondary: not in the pre-registered family)
+    stress = {}
+    for c in spec.stress:
+        c_dir = stress_ds[c.name]
+        c_ds = BopDataset(c_dir)
+        c_evals, c_stats = {}, {}
+        for fam in families:
+            for seed in spec.seeds:
+                names = [method_name(v.family, v.attention, seed) for v in spec.variants if v.family == fam]
+                c_evals[(fam, seed)] = evaluate(str(c_dir), [f for n in names for f in stress_files[c.name][n]],
+                                                str(out / f"eval-{c.name}" / f"{fam}-s{seed}"),
+                                                baseline=method_name(fam, "none", seed), n_boot=spec.eval.n_boot,
+                                                boot_seed=spec.eval.boot_seed)
+            methods = {v.attention: [method_name(fam, v.attention, s) for s in spec.seeds]
+                       for v in spec.variants if v.family == fam}
+            files = [f for names in methods.values() for n in names for f in stress_files[c.name][n]]
+            by_method = parse_results(c_ds, files, None, [sp for _, sp in level_splits])
+            c_scores = score_methods(c_ds, by_method, [sp for _, sp in level_splits])
+            c_stats[fam] = family_statistics(c_scores, methods, level_splits, ref_level, drops_to, metric_names,
+                                             spec.eval.n_boot, spec.eval.boot_seed, spec.eval.preregistered.alpha)
+        c_agg, c_secondary = _aggregate(spec, c_stats, c_evals, metric_names, level_ids)
+        stress[c.name] = {"overrides": c.overrides, "description": c.description, "dataset": _relative(c_dir, out),
+                          "levels": next(iter(c_evals.values()))["levels"], "aggregate": c_agg,
+                          "secondary": c_secondary,
+                          "eval_dirs": {f"{f}-s{s}": _relative(out / f"eval-{c.name}" / f"{f}-s{s}", out)
+                                        for f, s in c_evals}}
+    # clipped and dark object pixels per level and camera condition
+    data = {"main": _clipping_table(ds_dir, test_splits)} | {c: _clipping_table(d, test_splits)
+                                                             for c, d in stress_ds.items()}
 
     # 5. cost table, measured here with one counter and one timer
     H, W = _frame_hw(ds, test_splits[0])
@@ -236,7 +293,8 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
 
     result = {"study": spec.model_dump(), "dataset": _relative(ds_dir, out), "levels": some["levels"],
               "reference_level": ref_level, "primary_metric": pm, "aggregate": agg, "secondary": secondary,
-              "preregistered": prereg, "detection": detection, "selector": selector,
+              "preregistered": prereg, "detection": detection, "selector": selector, "stress": stress,
+              "data": data,
               "statistics": {fam: {k: v for k, v in st.items() if k not in ("variants", "_replicates")}
                              for fam, st in fam_stats.items()},
               "metric_units": {m: some["metrics"][m]["unit"] for m in metric_names},
@@ -256,6 +314,92 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     atomic_write_text(out / "study_report.md", render_report(result, timing))
     log(f"study written to {out}")
     return {**result, "timing": timing}
+
+
+def _stress_dataset(spec, cond, study_path: Path, out: Path, main_dir: Path, allow_external_paths: bool,
+                    score_only: bool, given_dir, log) -> Path:
+    """The rendered dataset of one stress condition: ``given_dir``, or ``OUT/stress/<name>``
+    (rendered from the study's dataset recipe with the condition's overrides when missing).
+    Its test poses must be the main dataset's, so every target pairs up across conditions."""
+    where = f"stress.{cond.name}"
+    if given_dir is not None:
+        ds_dir = Path(given_dir).resolve()
+        if not ds_dir.is_dir():
+            raise LightlabError("stress dataset folder does not exist", where=f"--stress-dataset {cond.name}=DIR",
+                                expected="a rendered copy of that condition's dataset", found=str(ds_dir))
+    else:
+        # a BOP dataset folder's name has no '_' or '-': the condition's name is the folder's
+        ds_dir = out / "stress" / cond.name
+        marker = out / "stress" / f"{cond.name}.done.json"
+        if not marker.is_file():
+            if score_only:
+                raise LightlabError("--score-only needs the stress condition's rendered dataset", file=str(marker),
+                                    where=where, expected=f"a finished render in {ds_dir}, or --stress-dataset "
+                                    f"{cond.name}=DIR naming a rendered copy", found="no finished render")
+            log(f"rendering stress condition {cond.name!r} ({cond.overrides}) -> {ds_dir}")
+            t0 = time.perf_counter()
+            recipe = _study_file(study_path, "dataset.recipe", spec.dataset.recipe, allow_external_paths)
+            render_recipe(str(recipe), str(ds_dir), _stress_overrides(recipe, spec.dataset.overrides, cond.overrides),
+                          allow_external_paths, workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
+            atomic_write_json(marker, {"recipe": spec.dataset.recipe, "overrides": cond.overrides,
+                                       "render_s": time.perf_counter() - t0}, pretty=True)
+        else:
+            log(f"reusing rendered stress dataset {ds_dir}")
+    _check_same_test_poses(main_dir, ds_dir, where)
+    return ds_dir
+
+
+def _stress_overrides(recipe: Path, dataset_overrides: dict | None, condition_overrides: dict) -> dict:
+    """The render overrides of a stress dataset: the study's, the condition's, and every split
+    that is not a test split cut to one scene of one image -- only the test splits are
+    predicted, and a scene's plan depends on (recipe seed, split, scene id) only, so the test
+    poses stay the main dataset's (checked after the render)."""
+    import yaml
+
+    try:
+        splits = (yaml.safe_load(Path(recipe).read_text()) or {}).get("splits") or {}
+    except (OSError, yaml.YAMLError):
+        splits = {}  # the render reports the recipe's problem itself
+    cut = {}
+    for name in splits if isinstance(splits, dict) else []:
+        if not str(name).startswith("test"):
+            cut[f"splits.{name}.scenes"] = 1
+            cut[f"splits.{name}.images_per_scene"] = 1
+    return {**(dataset_overrides or {}), **cut, **condition_overrides}
+
+
+def _check_same_test_poses(main_dir: Path, other_dir: Path, where: str) -> None:
+    """Refuse a condition dataset whose test splits, scenes, poses or targets differ from the
+    main dataset's (an override that changed the scenes, not only the camera)."""
+    main, other = BopDataset(main_dir), BopDataset(other_dir)
+    want = sorted(s for s in main.splits() if s.startswith("test_"))
+    have = sorted(s for s in other.splits() if s.startswith("test_"))
+    if want != have:
+        raise LightlabError("stress dataset has other test splits than the study's dataset", file=str(other_dir),
+                            where=where, expected=", ".join(want), found=", ".join(have) or "none")
+    for split in want:
+        for sid in main.scene_ids(split):
+            a = main.root / split / layout.scene_dir_name(sid) / "scene_gt.json"
+            b = other.root / split / layout.scene_dir_name(sid) / "scene_gt.json"
+            if not b.is_file() or a.read_bytes() != b.read_bytes():
+                raise LightlabError("stress dataset's test poses differ from the study's dataset", file=str(b),
+                                    where=where, expected=f"scene_gt.json byte-identical to {a} (overrides may change "
+                                    "the camera's exposure or sensor, not the scenes or their number)",
+                                    found="missing" if not b.is_file() else "different poses")
+    ta, tb = main.root / "test_targets_bop19.json", other.root / "test_targets_bop19.json"
+    if ta.is_file() and (not tb.is_file() or ta.read_bytes() != tb.read_bytes()):
+        raise LightlabError("stress dataset's test targets differ from the study's dataset", file=str(tb),
+                            where=where, expected=f"the same file as {ta}", found="different or missing")
+
+
+def _clipping_table(ds_dir: Path, splits: list[str]) -> dict:
+    """Per test split and object id: clipped share of visible object pixels, their median value
+    (fraction of full scale) and the object's median apparent size (px)."""
+    ds = BopDataset(ds_dir)
+    objects = load_objects(ds)
+    return {sp: {str(oid): {k: round(v, 6) for k, v in st.items() if k in ("clipped_frac_pooled", "value_median",
+                                                                            "sphere_px_median")}
+                 for oid, st in split_stats(ds, sp, objects).items()} for sp in splits}
 
 
 SEED_AGGREGATION = ("mean over seeds; intervals from a crossed bootstrap that resamples seeds and test scenes "
@@ -324,6 +468,23 @@ def _scored_unit(name: str, udir: Path, res_dir: Path, level_splits) -> tuple[di
                             expected="done.json and every level's results CSV with its .gates.json",
                             found=f"{len(missing)} missing, e.g. {missing[0]}")
     return read_json(udir / "done.json"), [str(p) for p in need[1::2]]
+
+
+def _aggregate(spec, fam_stats: dict, evals: dict, metric_names: list[str], level_ids: list[str]) -> tuple[dict, dict]:
+    """Per variant: the primary metric per level (with the per-seed evaluator rows) and its
+    drops; and the secondary metrics per level."""
+    pm = metric_names[0]
+    agg, secondary = {}, {m: {} for m in metric_names[1:]}
+    for v in spec.variants:
+        key = f"{v.family}-{v.attention}"
+        st = fam_stats[v.family]["variants"][v.attention]
+        for m in metric_names[1:]:
+            secondary[m][key] = {lv: st["levels"][lv][m] for lv in level_ids}
+        agg[key] = {"family": v.family, "attention": v.attention,
+                    "levels": {lv: st["levels"][lv][pm] | {"per_seed_evaluator": _seed_rows(evals, v, spec.seeds, pm, lv)}
+                               for lv in level_ids},
+                    "drops": {k: d[pm] for k, d in st["drops"].items()}}
+    return agg, secondary
 
 
 def _seed_rows(evals: dict, v, seeds: list[int], metric: str, level: str) -> list[dict]:
@@ -503,8 +664,9 @@ def _train_unit(item, log=None) -> str:
     ``done.json`` (the done marker, written last); (2) RGB only, when the recipe's
     ``refiner_steps`` differs from the unit's: Refiner-Lite trained on the frozen model
     (``base.pt`` keeps the unrefined checkpoint, so the refiner can be retrained or removed);
-    (3) predictions, redone when their checkpoint hash is not ``model.pt``'s."""
-    name, cfg, udir, res_dir, level_splits = item
+    (3) predictions on every (dataset, results folder, levels, ICP iterations) of the item, each
+    redone when its checkpoint hash is not ``model.pt``'s or it was made with other ICP settings."""
+    name, cfg, udir, predictions = item
     udir = Path(udir)
     # worker processes print (their stdout is the parent's), so a parallel study shows progress too
     log = log or (lambda m: print(m, flush=True))
@@ -549,7 +711,8 @@ def _train_unit(item, log=None) -> str:
         else:  # the unrefined checkpoint, byte for byte
             atomic_write_bytes(udir / "model.pt", base.read_bytes())
         atomic_write_json(udir / "done.json", rec, pretty=True)
-    _predict_unit(name, udir, cfg.dataset, res_dir, level_splits, cfg.threads, log)
+    for ds_dir, res_dir, split_levels, icp_iters in predictions:
+        _predict_unit(name, udir, ds_dir, res_dir, split_levels, cfg.threads, log, icp_iters)
     return name
 
 
@@ -561,22 +724,46 @@ def _portable(ck: dict, udir: Path) -> dict:
                                                                          Path(udir).resolve())}}
 
 
-def _predict_unit(name, udir, ds_dir, res_dir, level_splits, threads, log=None) -> list[str]:
+def _prediction_current(csv: Path, model: Path, sha: str, icp_iters: int) -> bool:
+    """Whether ``csv`` (and its ``.gates.json``) was predicted by this checkpoint with these ICP
+    settings (a prediction from another checkpoint, e.g. before the refiner, is redone)."""
+    side = Path(str(csv) + ".gates.json")
+    if not (csv.is_file() and side.is_file()):
+        return False
+    rec = read_json(side)
+    made_by = rec.get("checkpoint_sha256")
+    same_model = made_by == sha if made_by else csv.stat().st_mtime >= model.stat().st_mtime
+    return same_model and int(rec.get("icp_iters", 0)) == int(icp_iters)
+
+
+def _results_csv(res_dir, name: str, level: str) -> Path:
+    return Path(res_dir) / f"{name}_{DATASET_NAME}-test-{level}.csv"
+
+
+def _stale_predictions(name: str, udir: Path, predictions: list) -> int:
+    """How many of a unit's result files are missing or out of date."""
+    model = Path(udir) / "model.pt"
+    sha = file_sha256(model)
+    return sum(not _prediction_current(_results_csv(r, name, lv), model, sha, icp)
+               for _, r, split_levels, icp in predictions for _, lv in split_levels)
+
+
+def _predict_unit(name, udir, ds_dir, res_dir, split_levels, threads, log=None, icp_iters: int = 0) -> list[str]:
+    """Predict ``split_levels`` [(split, level)] of ``ds_dir`` with the unit's ``model.pt`` into
+    ``res_dir`` (files that are current are kept); returns the CSV paths in level order."""
     model = Path(udir) / "model.pt"
     sha = file_sha256(model)
     files = []
-    for sp, lv in level_splits:
-        csv = Path(res_dir) / f"{name}_{DATASET_NAME}-test-{lv}.csv"
-        side = Path(str(csv) + ".gates.json")
-        current = csv.is_file() and side.is_file()
-        if current:  # a prediction from another checkpoint (e.g. before the refiner) is redone
-            made_by = read_json(side).get("checkpoint_sha256")
-            current = made_by == sha if made_by else csv.stat().st_mtime >= model.stat().st_mtime
-        if not current:
+    for sp, lv in split_levels:
+        csv = _results_csv(res_dir, name, lv)
+        if not _prediction_current(csv, model, sha, icp_iters):
+            csv.parent.mkdir(parents=True, exist_ok=True)
             t0 = time.perf_counter()
-            summ = predict(model, ds_dir, sp, csv, threads=threads)
+            summ = predict(model, ds_dir, sp, csv, threads=threads, icp_iters=icp_iters)
             if log:
-                log(f"[{name}] predicted {sp}: {summ['n_estimates']} estimates in {time.perf_counter() - t0:.0f} s")
+                log(f"[{name}] predicted {sp} of {Path(ds_dir).name}"
+                    + (f" with {icp_iters} ICP iterations" if icp_iters else "")
+                    + f": {summ['n_estimates']} estimates in {time.perf_counter() - t0:.0f} s")
         files.append(str(csv))
     return files
 
@@ -596,6 +783,8 @@ def _plot(res: dict, path: Path) -> None:
     units = res.get("metric_units", {})
     rows = [(res["primary_metric"], {k: a["levels"] for k, a in res["aggregate"].items()})]
     rows += [(m, per) for m, per in res.get("secondary", {}).items() if units.get(m) == "fraction"][:1]
+    rows += [(f"{res['primary_metric']} [{name}]", {k: a["levels"] for k, a in c["aggregate"].items()})
+             for name, c in (res.get("stress") or {}).items()]
     fig, axes = plt.subplots(len(rows), len(fams), figsize=(5 * len(fams), 3.4 * len(rows)), squeeze=False)
     for ri, (metric, per_var) in enumerate(rows):
         for ax, fam in zip(axes[ri], fams):
@@ -658,6 +847,83 @@ def _diff(d: dict, rate: bool) -> str:
     return (f"{v:+.1f}" if v is not None else "n/a") + ci
 
 
+def _table_head(lv: list[str]) -> list[str]:
+    return ["| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * len(lv)]
+
+
+def _primary_table(agg: dict, lv: list[str]) -> list[str]:
+    """Primary metric per variant and level: mean over seeds [level-corrected CI]."""
+    return _table_head(lv) + [f"| {key} | " + " | ".join(f"{_val(a['levels'][l], True)}{_ci(a['levels'][l], False)}"
+                                                        for l in lv) + " |" for key, a in agg.items()]
+
+
+def _paired_table(agg: dict, lv: list[str]) -> list[str]:
+    """Paired difference vs the family's baseline per level, with Holm p over the levels."""
+    return _table_head(lv) + [f"| {key} | " + " | ".join(f"{_diff(a['levels'][l]['diff_vs_baseline'], True)} p "
+                                                        f"{_p(a['levels'][l]['diff_vs_baseline'].get('p_holm_levels'))}"
+                                                        for l in lv) + " |"
+                              for key, a in agg.items() if a["attention"] != "none"]
+
+
+def _drop_lines(agg: dict) -> list[str]:
+    return [f"- {key}: " + "; ".join(f"{k}: {_fmt(_num(v['value']))}{_ci(v)}" for k, v in a["drops"].items())
+            for key, a in agg.items()]
+
+
+def _secondary_tables(secondary: dict, metric_units: dict, lv: list[str]) -> list[str]:
+    L = []
+    for m, per_var in secondary.items():
+        rate = metric_units.get(m, "") == "fraction"
+        L += [f"**{m}** ({'points' if rate else metric_units.get(m, '')}; 'inf' medians mean more than half the "
+              "targets were missed)", ""] + _table_head(lv)
+        for key, levels_ in per_var.items():
+            cells = []
+            for l in lv:
+                e = levels_[l]
+                val = _val(e, rate)
+                if e.get("diff_vs_baseline") is not None:
+                    val += f" ({_diff(e['diff_vs_baseline'], rate)})"
+                cells.append(val)
+            L.append(f"| {key} | " + " | ".join(cells) + " |")
+        L.append("")
+    return L
+
+
+def _stress_sections(res: dict, lv: list[str]) -> list[str]:
+    """The camera conditions' clipped pixels, and each stress condition scored like the main one."""
+    L = []
+    data = res.get("data") or {}
+    split_of = {r["level"]: r["split"] for r in res["levels"]}
+    if data:
+        L += ["## Camera conditions: clipped and dark object pixels", "",
+              "Per test level: the share of visible object pixels (`mask_visib`) with a channel at full scale, pooled "
+              "over the split, and (in parentheses) the median object pixel's largest channel, % of full scale. "
+              "'main' is the study's dataset.", "", "| condition | object | " + " | ".join(lv) + " |",
+              "|---|---|" + "---|" * len(lv)]
+        for cond, per_split in data.items():
+            oids = sorted({o for st in per_split.values() for o in st}, key=int)
+            for oid in oids:
+                cells = []
+                for l in lv:
+                    st = per_split.get(split_of[l], {}).get(oid)
+                    cells.append("n/a" if st is None else
+                                 f"{100 * st['clipped_frac_pooled']:.1f} % ({100 * st['value_median']:.0f} %)")
+                L.append(f"| {cond} | {oid} | " + " | ".join(cells) + " |")
+        L.append("")
+    pm = res["primary_metric"]
+    for name, c in (res.get("stress") or {}).items():
+        L += [f"## Stress condition `{name}` (secondary)", "",
+              (c.get("description") or "") + f" Dataset `{c['dataset']}`: the study's dataset recipe with "
+              + ", ".join(f"`{k}: {v}`" for k, v in c["overrides"].items()) + ", the same test poses; the same trained "
+              "units. Not part of the pre-registered family: its p-values are Holm-corrected over the levels only.",
+              "", f"{pm}, mean over seeds [level-corrected CI]:", ""] + _primary_table(c["aggregate"], lv)
+        L += ["", f"Paired differences vs the family's baseline ({pm}, points, level-corrected CI, Holm p over levels):",
+              ""] + _paired_table(c["aggregate"], lv)
+        L += ["", f"Drops from the reference level ({pm}, points, 95% CI):", ""] + _drop_lines(c["aggregate"])
+        L += ["", "Secondary metrics:", ""] + _secondary_tables(c.get("secondary", {}), res.get("metric_units", {}), lv)
+    return L
+
+
 def render_report(res: dict, timing: dict | None = None) -> str:
     """``study_report.md`` from ``study.json``'s content and the timing record (cost table)."""
     pm = res["primary_metric"]
@@ -668,7 +934,10 @@ def render_report(res: dict, timing: dict | None = None) -> str:
     n_lv = len(lv)
     stats_ = next(iter(res["statistics"].values()))
     code = res.get("code") or {}
-    L = [f"# Study {res['study']['name']}: attention vs light level", "",
+    L = [f"# Study {res['study']['name']}: attention vs light level", ""]
+    if res["study"].get("note"):
+        L += [f"**Note:** {res['study']['note']}", ""]
+    L += [
          f"Dataset: `{res['dataset']}` ({stats_['n_targets']} targets in {stats_['n_scenes']} test scenes per level). "
          f"Primary metric: **{pm}**, in points (%). Seeds: {seeds} ({len(seeds)} per variant, paired: identical data "
          f"order, augmentation and shared initial weights). Training: {_steps_text(tr['steps'])} steps x batch "
@@ -719,19 +988,13 @@ def render_report(res: dict, timing: dict | None = None) -> str:
         L.append(f"| {c['family']}-{c['attention']} | {pw['n_seeds']} | {_fmt(pw['sd_seed'], False)} | "
                  f"{_fmt(pw['se_test'], False)} | {_fmt(pw['se'], False)} | {mde_s} | {need} |")
     L += ["", "## Robustness curves", "", "![curves](study_curves.png)", "",
-          f"{pm}, mean over seeds [level-corrected CI]:", "",
-          "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
-    for key, a in res["aggregate"].items():
-        L.append(f"| {key} | " + " | ".join(f"{_val(a['levels'][l], True)}{_ci(a['levels'][l], False)}" for l in lv)
-                 + " |")
+          f"{pm}, mean over seeds [level-corrected CI]:", ""] + _primary_table(res["aggregate"], lv)
     L += ["", f"## Paired differences vs the family's baseline per level ({pm}, points, level-corrected CI, "
-              "Holm p over levels)", "", "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
+              "Holm p over levels)", ""] + _paired_table(res["aggregate"], lv)
     verdicts = []
     for key, a in res["aggregate"].items():
         if a["attention"] == "none":
             continue
-        ds_ = [a["levels"][l]["diff_vs_baseline"] for l in lv]
-        L.append(f"| {key} | " + " | ".join(f"{_diff(d, True)} p {_p(d.get('p_holm_levels'))}" for d in ds_) + " |")
         base = res["aggregate"][f"{a['family']}-none"]
         allv = [_num(x) for e in (a, base) for l in lv for x in e["levels"][l]["per_seed"]]
         mine = [c for c in pre["comparisons"] if f"{c['family']}-{c['attention']}" == key]
@@ -752,24 +1015,10 @@ def render_report(res: dict, timing: dict | None = None) -> str:
             verdicts.append(f"- **{key}**: significant after Holm's correction: " + "; ".join(parts) + "." + mde_txt)
     L += ["", "## Verdict", ""] + verdicts
     L += ["", f"Drops from the reference level ({pm}, points, mean over seeds, 95% CI; a negative drop is a loss):", ""]
-    for key, a in res["aggregate"].items():
-        L.append(f"- {key}: " + "; ".join(f"{k}: {_fmt(_num(v['value']))}{_ci(v)}" for k, v in a["drops"].items()))
+    L += _drop_lines(res["aggregate"])
     L += ["", "## Secondary metrics (mean over seeds; paired difference vs baseline, level-corrected CI)", ""]
-    for m, per_var in res.get("secondary", {}).items():
-        unit = res.get("metric_units", {}).get(m, "")
-        rate = unit == "fraction"
-        L += [f"**{m}** ({'points' if rate else unit}; 'inf' medians mean more than half the targets were missed)", "",
-              "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
-        for key, levels_ in per_var.items():
-            cells = []
-            for l in lv:
-                e = levels_[l]
-                val = _val(e, rate)
-                if e.get("diff_vs_baseline") is not None:
-                    val += f" ({_diff(e['diff_vs_baseline'], rate)})"
-                cells.append(val)
-            L.append(f"| {key} | " + " | ".join(cells) + " |")
-        L.append("")
+    L += _secondary_tables(res.get("secondary", {}), res.get("metric_units", {}), lv)
+    L += _stress_sections(res, lv)
     L += ["## Stage diagnostics", "",
           "Detection, from each method's 6D estimates (`lightlab.eval.detection`): median error of the projected "
           "box centre (px), median IoU of the model's projected boxes at the estimated and the true pose, and the "
@@ -825,5 +1074,8 @@ def render_report(res: dict, timing: dict | None = None) -> str:
                "RGB poses not refined: Refiner-Lite was off (training.refiner_steps: 0)")
     L += ["", "## Scope", "",
           "These numbers are on lightlab renders with CPU-sized models trained from scratch "
-          f"({refiner}; see `lightlab/models/rgb.py`). They do not reproduce the papers' figures.", ""]
+          f"({refiner}; see `lightlab/models/rgb.py`; "
+          + (f"RGB-D poses refined by {tr['icp_iters']} point-to-plane ICP iterations against the depth points the "
+             "network segments, `lightlab/models/icp.py`" if tr.get("icp_iters") else "RGB-D poses as voted, no ICP")
+          + "). They do not reproduce the papers' figures.", ""]
     return "\n".join(L)

@@ -107,6 +107,10 @@ class TrainingSpec(_Strict):
         _TRAIN_DEFAULTS["rgbd_backbone"], description="RGB-D: the RGB backbone, VGGLite or seed 001's CondenseNet-Lite "
         "(learned group convs condensed over the first half of training); RGB units ignore it")
 
+    icp_iters: int = Field(0, ge=0, le=200, description="RGB-D, at prediction: point-to-plane ICP iterations refining "
+                           "each voted pose against the depth points the network segments (PVN3D+ICP; 0: none). "
+                           "Not a model setting: changing it redoes the RGB-D predictions, not the training")
+
     def train_config(self, dataset: str, variant: "VariantSpec", seed: int, refiner_steps: int) -> TrainConfig:
         """The TrainConfig of one unit: every shared field from this spec, the family's steps,
         and ``refiner_steps`` (the study decides when the refiner is trained). Selector
@@ -165,21 +169,43 @@ class EvalSpec(_Strict):
         return [_known_metric(m) for m in v]
 
 
+class StressSpec(_Strict):
+    """A secondary camera condition: the study's dataset recipe rendered once more with
+    ``overrides`` (e.g. ``camera.exposure.mode: fixed``) on the same test poses; every unit is
+    also predicted and scored there (secondary: not part of the pre-registered family)."""
+
+    name: str = Field(pattern=r"^[A-Za-z][A-Za-z0-9]*$", description="a letter, then letters and digits "
+                      "(folders OUT/stress/<name> for its dataset, OUT/results-<name>, OUT/eval-<name>)")
+    overrides: dict = Field(min_length=1, description="dotted-key overrides of the dataset recipe, on top of "
+                            "dataset.overrides, e.g. {camera.exposure.mode: fixed}; they must leave the test poses "
+                            "unchanged (checked after the render)")
+    description: str | None = Field(None, description="what the condition stresses, for the report")
+
+
 class CostSpec(_Strict):
     runs: int = Field(50, ge=50, description="timed runs per stage (>= 50)")
 
 
 class StudySpec(_Strict):
     name: str = Field(pattern=r"^[A-Za-z0-9]+$")
+    note: str | None = Field(None, description="shown at the top of the report: e.g. which settings were chosen after "
+                             "the pre-registration (a post-hoc analysis)")
     dataset: DatasetSpec
     variants: list[VariantSpec] = Field(min_length=1)
     seeds: list[int] = Field(min_length=1)
     training: TrainingSpec = Field(default_factory=TrainingSpec)
     eval: EvalSpec = Field(default_factory=EvalSpec)
     cost: CostSpec = Field(default_factory=CostSpec)
+    stress: list[StressSpec] = Field(default_factory=list, description="secondary camera conditions (e.g. fixed "
+                                     "exposure), scored on the same test poses with the same trained units")
 
     @model_validator(mode="after")
     def _check(self):
+        if len({c.name for c in self.stress}) != len(self.stress):
+            raise ValueError("stress condition names must be unique")
+        if self.stress and self.dataset.recipe is None:
+            raise ValueError("stress conditions re-render the study's dataset recipe: give dataset.recipe, "
+                             "not dataset.dir")
         keys = [(v.family, v.attention) for v in self.variants]
         if len(set(keys)) != len(keys):
             raise ValueError("variants must be unique (family, attention) pairs")

@@ -31,6 +31,7 @@ from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, atomic_wri
 from lightlab.models.attention import ATTENTION_KINDS, gate_stats, recording_gates
 from lightlab.models.data import (OBJ_SPAN, CropSpec, Frame, ObjectInfo, apparent_size_px, colour_gains,
                                   frame_spec, load_frames, load_objects, sample_crop)
+from lightlab.models.icp import icp_model_from_mesh
 from lightlab.models.geometry import inplane_angle, look_at_rotation, rot_z, view_direction
 from lightlab.models.rgb import (SELECTOR_KINDS, SELECTOR_LOSSES, RGBPoseModel, build_references, detector_loss, detector_targets,
                                  estimate_rgb, selector_loss)
@@ -553,11 +554,13 @@ def format_results_csv(rows: list[dict]) -> str:
 
 
 def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: str | Path,
-            threads: int = 1, device: str = "cpu") -> dict:
+            threads: int = 1, device: str = "cpu", icp_iters: int = 0) -> dict:
     """Estimate every target of ``split`` (test_targets_bop19.json restricted to the split's
     images, or every GT object if the file is absent); write the CSV atomically. The time
     column is the wall time of all estimates of that image. Returns a summary with the mean
-    attention-gate statistics."""
+    attention-gate statistics. ``icp_iters`` > 0 (RGB-D only): refine each voted pose by that
+    many point-to-plane ICP iterations against the depth points the network segments, on the
+    dataset's ``models_eval`` surfaces (PVN3D+ICP; :mod:`lightlab.models.icp`)."""
     check_device(device)
     setup_determinism(0, threads, device)
     model, ckpt = load_checkpoint(checkpoint)
@@ -581,6 +584,11 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
     for t in targets:
         if t["obj_id"] in objects:
             per_image.setdefault((t["scene_id"], t["im_id"]), []).append(t["obj_id"])
+    if icp_iters < 0:
+        raise LightlabError("ICP iterations must be >= 0", where="icp_iters", expected="0 (no ICP) or more",
+                            found=str(icp_iters))
+    icp = ({oid: icp_model_from_mesh(*ds.model_mesh_mm(oid, "eval")) for oid in objects}
+           if icp_iters > 0 and not cfg_family_rgb(ckpt) else None)
     rows, gates, cache = [], [], {}
     cls_of = {int(k): v for k, v in ckpt["cls_of"].items()}
     for key in sorted(per_image):
@@ -595,7 +603,7 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
                         R, t, s = estimate_rgb(model, f, objects[oid], cache)
                         ests.append((oid, R, t, s))
             else:
-                ests = estimate_rgbd(model, f, objects, cls_of, per_image[key])
+                ests = estimate_rgbd(model, f, objects, cls_of, per_image[key], icp=icp, icp_iters=icp_iters)
         dt = time.perf_counter() - t0
         gates.append(gate_stats(model))
         for oid, R, t, s in ests:
@@ -603,6 +611,8 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
     atomic_write_text(out_csv, format_results_csv(rows))
     summary = {"split": split, "n_targets": len(targets), "n_estimates": len(rows), "gates": _mean_gates(gates),
                "checkpoint_sha256": file_sha256(checkpoint)}
+    if icp is not None:
+        summary["icp_iters"] = icp_iters
     atomic_write_json(str(out_csv) + ".gates.json", summary, pretty=True)
     return summary
 
