@@ -147,6 +147,7 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             (str(d), str(out / f"results-{c}"), split_levels, icp) for c, d in stress_ds.items()]
 
     todo = []
+    trains_now = False  # whether this invocation trains anything (else the recorded cost table stands)
     for v in spec.variants if not score_only else []:
         for seed in spec.seeds:
             name = method_name(v.family, v.attention, seed)
@@ -176,6 +177,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
                     log(f"[{name}] trained (resumed); {stale} predictions to (re)do")
                 else:
                     log(f"[{name}] trained; its refiner (steps, iterations) changes from {have} to {want}")
+                    trains_now = True
+            else:
+                trains_now = True
             cfg = tr.train_config(str(ds_dir), v, seed, want_refiner)
             todo.append((name, cfg, str(udir), prediction_sets(v.family)))
     if todo:
@@ -281,8 +285,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     H, W = _frame_hw(ds, test_splits[0])
 
     previous = read_json(out / "study_timing.json") if (out / "study_timing.json").is_file() else None
-    if score_only and previous and set(previous.get("costs", {})) == {f"{v.family}-{v.attention}" for v in spec.variants}:
-        costs = previous["costs"]  # the cost table measured when the study ran
+    if (score_only or not trains_now) and previous and \
+            set(previous.get("costs", {})) == {f"{v.family}-{v.attention}" for v in spec.variants}:
+        costs = previous["costs"]  # the cost table measured when the units were trained
     else:
         costs = _measure_costs(spec, ds, H, W, tr)
     for v in spec.variants:
