@@ -173,6 +173,15 @@ def _check_study(args) -> int:
     else:
         line += f"; dataset folder {spec.dataset.dir}"
     print(line)
+    for cond in spec.stress:  # each stress condition's overrides must make a valid plan too
+        from lightlab.models.study import stress_render_overrides
+
+        recipe = Path(args.recipe).parent / spec.dataset.recipe
+        overrides = stress_render_overrides(recipe, spec.dataset.overrides, cond.overrides)
+        plan = plan_from_file(recipe, dict(overrides, **_overrides(args)), args.allow_external_paths)
+        print(f"  stress condition {cond.name} ({', '.join(f'{k}: {v}' for k, v in cond.overrides.items())}): valid, "
+              f"{len(plan.units)} scenes, {sum(u.n_views for u in plan.units)} views (test splits; training "
+              "splits cut to one image)")
     return 0
 
 

@@ -87,6 +87,7 @@ def test_check_recognises_study_recipes(capsys):
     assert main(["check", str(root / "recipes" / "study_quick.yaml")]) == 0
     out = capsys.readouterr().out
     assert "valid study" in out and "dataset study_quick_dataset.yaml: valid" in out
+    assert "stress condition auto (camera.exposure.mode: auto): valid, 3 scenes" in out  # 2 test + 1 cut training
 
 
 def test_dataset_folder_name_is_checked_before_rendering(tmp_path, capsys):

@@ -101,11 +101,11 @@ def test_stress_condition_needs_the_same_test_poses(tmp_path):
 
 
 def test_stress_overrides_cut_the_training_splits(tmp_path):
-    from lightlab.models.study import _stress_overrides
+    from lightlab.models.study import stress_render_overrides
 
     recipe = tmp_path / "r.yaml"
     recipe.write_text("name: x\nsplits:\n  train: {scenes: 50, images_per_scene: 3}\n  test: {scenes: 4}\n")
-    got = _stress_overrides(recipe, {"render.spp": 4}, {"camera.exposure.mode": "fixed"})
+    got = stress_render_overrides(recipe, {"render.spp": 4}, {"camera.exposure.mode": "fixed"})
     assert got == {"render.spp": 4, "splits.train.scenes": 1, "splits.train.images_per_scene": 1,
                    "camera.exposure.mode": "fixed"}
 

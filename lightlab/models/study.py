@@ -344,8 +344,9 @@ def _stress_dataset(spec, cond, study_path: Path, out: Path, main_dir: Path, all
             log(f"rendering stress condition {cond.name!r} ({cond.overrides}) -> {ds_dir}")
             t0 = time.perf_counter()
             recipe = _study_file(study_path, "dataset.recipe", spec.dataset.recipe, allow_external_paths)
-            render_recipe(str(recipe), str(ds_dir), _stress_overrides(recipe, spec.dataset.overrides, cond.overrides),
-                          allow_external_paths, workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
+            overrides = stress_render_overrides(recipe, spec.dataset.overrides, cond.overrides)
+            render_recipe(str(recipe), str(ds_dir), overrides, allow_external_paths,
+                          workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
             atomic_write_json(marker, {"recipe": spec.dataset.recipe, "overrides": cond.overrides,
                                        "render_s": time.perf_counter() - t0}, pretty=True)
         else:
@@ -354,7 +355,7 @@ def _stress_dataset(spec, cond, study_path: Path, out: Path, main_dir: Path, all
     return ds_dir
 
 
-def _stress_overrides(recipe: Path, dataset_overrides: dict | None, condition_overrides: dict) -> dict:
+def stress_render_overrides(recipe: Path, dataset_overrides: dict | None, condition_overrides: dict) -> dict:
     """The render overrides of a stress dataset: the study's, the condition's, and every split
     that is not a test split cut to one scene of one image -- only the test splits are
     predicted, and a scene's plan depends on (recipe seed, split, scene id) only, so the test
