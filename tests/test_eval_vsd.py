@@ -23,7 +23,7 @@ from lightlab.eval import vsd as V
 from lightlab.eval.api import METRICS, VSD_METRICS, evaluate, select_metrics
 from lightlab.eval.cli import register
 from lightlab.eval.gt_results import results_from_gt
-from lightlab.eval.matching import ModelData, candidate_pairs, evaluate_split, match_vsd, split_units
+from lightlab.eval.matching import ModelData, candidate_pairs, evaluate_split, match_vsd, split_units, vsd_hits
 from lightlab.io.atomic import atomic_write_text
 from lightlab.testing.bop_data import SyntheticImage, box_depth_mm, box_model, centred_K, make_box_dataset
 from lightlab.testing.depth_data import write_depth_images
@@ -115,6 +115,71 @@ def test_match_vsd_is_per_tau():
     # tau 0: est 0 (higher score) takes unit 0 (0.1), est 1 gets unit 1 (0.9);
     # tau 1: est 0 takes unit 1 (0.3), est 1 gets unit 0 (0.4).
     np.testing.assert_allclose(got, [[0.1, 0.4], [0.9, 0.3]])
+
+
+def test_vsd_ar_is_matched_per_tau_and_theta_as_bop_toolkit():
+    """One target, two GT instances (units 0, 1), two estimates (scores 0.9, 0.5), two taus and
+    thresholds theta = 0.2, 0.5. e_vsd per (estimate, unit), per tau:
+        e0 -> u0: 0.3, 0.1     e0 -> u1: 0.6, 0.4
+        e1 -> u0: 0.1, 0.05    e1 -> u1: 0.9, 0.9
+    Per tau, threshold-free (lightlab before): e0 takes u0 at both taus (its lowest), e1 gets
+    u1; u0's e_vsd = (0.3, 0.1), u1's = (0.9, 0.9); recalls over (tau, theta) for u0:
+    0.3<0.2 no, 0.3<0.5 yes, 0.1<0.2 yes, 0.1<0.5 yes -> 3/4; u1: 0 -> AR_VSD = 3/8.
+    bop_toolkit (match_poses per (tau, theta); an estimate takes only a GT below theta):
+        (tau0, 0.2): e0 has no GT below 0.2 (0.3, 0.6) and takes none; e1 takes u0 (0.1) -> 1 TP
+        (tau0, 0.5): e0 takes u0 (0.3); e1: u1 0.9 is not below 0.5 -> 1 TP
+        (tau1, 0.2): e0 takes u0 (0.1); e1: none -> 1 TP
+        (tau1, 0.5): e0: u0 0.1 and u1 0.4 both below, takes the lower, u0; e1: none -> 1 TP
+    -> u0 is a TP in all 4 cells, u1 in none: AR_VSD = 4 / 8 = 0.5."""
+    units = {"scene_id": np.array([0, 0]), "im_id": np.array([0, 0]), "obj_id": np.array([1, 1])}
+    results = _Rows(scene_id=np.array([0, 0]), im_id=np.array([0, 0]), obj_id=np.array([1, 1]),
+                    score=np.array([0.9, 0.5]))
+    tkey, kept, pe, pu = candidate_pairs(units, results)
+    table = {(0, 0): [0.3, 0.1], (0, 1): [0.6, 0.4], (1, 0): [0.1, 0.05], (1, 1): [0.9, 0.9]}
+    pair_vsd = np.array([table[(int(e), int(u))] for e, u in zip(pe, pu)])
+    thetas = np.array([0.2, 0.5])
+    per_tau = match_vsd(units, results, tkey, kept, pe, pu, pair_vsd)
+    np.testing.assert_allclose(per_tau, [[0.3, 0.1], [0.9, 0.9]], rtol=0, atol=0)
+    assert V.vsd_ar_per_target(per_tau, thetas).mean() == pytest.approx(3 / 8, abs=1e-12)  # per tau
+    hits = vsd_hits(units, tkey, kept, pe, pu, pair_vsd, per_tau, thetas)
+    assert hits.shape == (2, 2, 2)
+    assert hits[0].all() and not hits[1].any()
+    assert hits.mean(axis=(-2, -1)).mean() == pytest.approx(0.5, abs=1e-12)  # bop_toolkit's AR_VSD
+
+
+def test_vsd_grids_and_test_depth_are_bop_toolkits():
+    # eval_bop19_pose.py: list(np.arange(0.05, 0.51, 0.05)) for taus and thetas, passed to its
+    # child scripts through str() and float(); numpy's default str of a float64 is the shortest
+    # round-trip form (format_float_positional, unique; called here directly because a module
+    # loaded in this test process may switch the print options to legacy), so no value changes.
+    ref = np.arange(0.05, 0.51, 0.05)
+    assert np.array_equal(V.VSD_TAUS_REL, ref) and np.array_equal(V.VSD_THETAS, ref)
+    assert [float(np.format_float_positional(x, unique=True)) for x in ref] == ref.tolist()
+    assert V.VSD_DELTA_MM == 15.0
+    # misc.depth_im_to_dist_im_fast: sqrt((x d)^2 + (y d)^2 + d^2), d the float32 test depth
+    # (inout.load_depth *= depth_scale), bit for bit.
+    rng = np.random.default_rng(3)
+    d = (rng.integers(0, 65535, (24, 32)).astype(np.float32) * np.float32(0.1))
+    d[3:5, 4:9] = 0
+    K = centred_K(32, 24, 30.0)
+    xs, ys = np.meshgrid(np.arange(32), np.arange(24))
+    px, py = (xs - K[0, 2]) / np.float64(K[0, 0]), (ys - K[1, 2]) / np.float64(K[1, 1])
+    want = np.sqrt(np.multiply(px, d) ** 2 + np.multiply(py, d) ** 2 + d.astype(np.float64) ** 2)
+    assert np.array_equal(V.dist_from_depth_window(d, K, (0, 32, 0, 24)), want)
+    assert np.array_equal(V.dist_from_depth_window(d, K, (5, 20, 2, 11)), want[2:11, 5:20])
+
+
+def test_scorer_reads_the_test_depth_in_float32(boxes):
+    sp = "test_L1"
+    sc = boxes.scene_ids(sp)[0]
+    im = sorted(boxes.scene_camera(sp, sc))[0]
+    d32 = boxes.read_depth_mm(sp, sc, im, dtype=np.float32)
+    d64 = boxes.read_depth_mm(sp, sc, im)
+    assert d32.dtype == np.float32 and d64.dtype == np.float64
+    scale = boxes.scene_camera(sp, sc)[im]["depth_scale"]
+    raw = np.round(d64 / scale).astype(np.float32)
+    assert np.array_equal(d32, raw * np.float32(scale))     # float32 product, as bop_toolkit
+    np.testing.assert_allclose(d32, d64, rtol=1e-6, atol=0)  # and within float32 rounding of float64
 
 
 # ----------------------------------------------------------------------------- datasets

@@ -37,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 from lightlab.bop.reader import BopDataset
 from lightlab.bop.results import read_results_csv
 from lightlab.eval import matching
+from lightlab.eval import metrics as M
 from lightlab.eval.api import evaluate
 from lightlab.eval.gt_results import results_from_gt
 from lightlab.eval.matching import ModelData, candidate_pairs, pair_errors, split_units
@@ -49,6 +50,20 @@ from lightlab.testing.reference_metrics import pair_errors_reference
 
 METRIC_ROWS = (("add", "ADD"), ("adds", "ADD-S"), ("prj", "Prj"), ("mssd", "MSSD"), ("mspd", "MSPD"),
                ("re_te", "re, te"))
+
+
+def pair_errors_reference_full(models, obj_id, R_e, t_e, R_g, t_g, K, width, timings_s=None):
+    """The pre-issue-15 metric code plus today's symmetry-aware ``re_sym`` (added after it, and
+    read by matching), so that ``evaluate`` runs with it; ``re_sym`` is timed under ``re_te``."""
+    out = pair_errors_reference(models, obj_id, R_e, t_e, R_g, t_g, K, width, timings_s=timings_s)
+    t0 = time.perf_counter()
+    out["re_sym"] = np.empty(len(obj_id))
+    for obj in np.unique(obj_id):
+        sel = np.flatnonzero(obj_id == obj)
+        out["re_sym"][sel] = M.re_sym_deg(R_e[sel], R_g[sel], models[int(obj)].S_R)
+    if timings_s is not None:
+        timings_s["re_te"] = timings_s.get("re_te", 0.0) + time.perf_counter() - t0
+    return out
 
 
 def benchmark_pairs(ds: BopDataset, files: list[Path], splits: list[str]) -> dict[str, np.ndarray]:
@@ -169,7 +184,7 @@ def main(argv=None) -> int:
         pairs = benchmark_pairs(ds, files, [f"test_{name}" for name, _ in levels])
         per_metric_table(models, pairs)
         totals = {}
-        runs = [("after", pair_errors)] if a.no_before else [("before", pair_errors_reference), ("after", pair_errors)]
+        runs = [("after", pair_errors)] if a.no_before else [("before", pair_errors_reference_full), ("after", pair_errors)]
         for label, fn in runs:
             matching.pair_errors = fn  # evaluate_split looks the name up at call time
             try:

@@ -232,8 +232,10 @@ class BopDataset:
         sub = "mask_visib" if visib else "mask"
         return self._scene_dir(split, scene_id) / sub / layout.mask_file_name(im_id, gt_id)
 
-    def read_depth_mm(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
-        """Depth image as float64 mm (PNG value x ``depth_scale``); 0 = no measurement."""
+    def read_depth_mm(self, split: str, scene_id: int, im_id: int, dtype=np.float64) -> np.ndarray:
+        """Depth image in mm (PNG value x ``depth_scale``); 0 = no measurement. ``dtype``
+        float64 (default) or float32: the product then rounded as bop_toolkit's
+        ``inout.load_depth`` (float32) ``*= depth_scale`` rounds it, for VSD's visibility test."""
         path = self.image_path(split, scene_id, im_id, "depth")
         if not path.is_file():
             raise DatasetError("depth image is missing", file=str(path),
@@ -243,6 +245,8 @@ class BopDataset:
             raise DatasetError("image not in scene_camera.json", where=f"im_id {im_id}",
                                file=str(self._scene_dir(split, scene_id) / layout.SCENE_CAMERA),
                                expected=f"one of {sorted(cams)[:10]}...", found=str(im_id))
+        if np.dtype(dtype) == np.float32:
+            return read_png(path).astype(np.float32) * np.float32(cams[int(im_id)]["depth_scale"])
         return read_png(path).astype(np.float64) * cams[int(im_id)]["depth_scale"]
 
     def lightlab_info(self) -> dict | None:

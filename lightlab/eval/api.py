@@ -73,14 +73,17 @@ VSD_METRICS = ("vsd_ar", "ar")
 
 def unit_values(se: SplitErrors) -> dict[str, np.ndarray]:
     """Per-unit values of every metric in :data:`METRICS` (binary as 0/1 floats); those of
-    :data:`VSD_METRICS` only when ``se.vsd`` holds e_vsd."""
+    :data:`VSD_METRICS` only when VSD was computed. Recalls and ARs are the per-unit true
+    positives of bop_toolkit's per-threshold matching (``se.hits``), so that their pooled mean is
+    bop_toolkit's recall; AUCs and medians use the threshold-free matched errors."""
     e = se.errors
     d = se.diameter_mm
+    h = se.hits  # recalls as bop_toolkit counts them (per-threshold matching, errors / d < th)
     out = {
-        "add_0.1d": (e["add"] < 0.1 * d).astype(float),
-        "adds_0.1d": (e["adds"] < 0.1 * d).astype(float),
-        "ad_0.1d": (e["ad"] < 0.1 * d).astype(float),
-        "prj_5": (e["prj"] < 5.0).astype(float),
+        "add_0.1d": h["add"][:, 0].astype(float),
+        "adds_0.1d": h["adds"][:, 0].astype(float),
+        "ad_0.1d": h["ad"][:, 0].astype(float),
+        "prj_5": h["prj"][:, 0].astype(float),
         "rete_5deg_5cm": ((e["re"] < 5.0) & (e["te"] < 50.0)).astype(float),
         "rot_15deg": (e["re_sym"] < 15.0).astype(float),
         "rot_30deg": (e["re_sym"] < 30.0).astype(float),
@@ -88,14 +91,14 @@ def unit_values(se: SplitErrors) -> dict[str, np.ndarray]:
         "adds_auc_10cm": np.clip(1.0 - e["adds"] / AUC_T_MAX_MM, 0.0, None),
         "ad_auc_10cm": np.clip(1.0 - e["ad"] / AUC_T_MAX_MM, 0.0, None),
         "ad_auc_0.1d": np.clip(1.0 - e["ad"] / (0.1 * d), 0.0, None),
-        "mssd_ar": M.ar_per_target(e["mssd"] / d, M.MSSD_THRESHOLDS_REL),
-        "mspd_ar": M.ar_per_target(e["mspd"], M.MSPD_THRESHOLDS_PX),
+        "mssd_ar": h["mssd"].mean(axis=-1),
+        "mspd_ar": h["mspd"].mean(axis=-1),
         "re_median_deg": e["re"],
         "te_median_mm": e["te"],
     }
     out["ar_mssd_mspd"] = (out["mssd_ar"] + out["mspd_ar"]) / 2.0
-    if se.vsd is not None:
-        out["vsd_ar"] = V.vsd_ar_per_target(se.vsd, V.VSD_THETAS)
+    if "vsd" in h:
+        out["vsd_ar"] = h["vsd"].mean(axis=(-2, -1))
         out["ar"] = (out["vsd_ar"] + out["mssd_ar"] + out["mspd_ar"]) / 3.0
     return out
 
@@ -277,7 +280,8 @@ def vsd_settings(scorer: V.VsdScorer | None) -> dict:
         "vsd": (f"BOP19 VSD: delta {V.VSD_DELTA_MM:g} mm, tau {V.VSD_TAUS_REL[0]:.2f}..{V.VSD_TAUS_REL[-1]:.2f} x "
                 f"diameter, theta {V.VSD_THETAS[0]:.2f}..{V.VSD_THETAS[-1]:.2f}, visib_mode bop19, step cost; "
                 f"model distance ray cast at OpenCV pixel centres (Mitsuba {scorer.caster.variant}) against "
-                "depth/ x depth_scale; matched per tau; ar = (AR_VSD + AR_MSSD + AR_MSPD) / 3 is BOP AR"),
+                "depth/ x depth_scale; matched per (tau, theta) as bop_toolkit; ar = (AR_VSD + AR_MSSD + AR_MSPD) / 3 "
+                "is BOP AR"),
         "vsd_pairs": scorer.n_pairs, "vsd_pairs_no_overlap": scorer.n_skipped, "vsd_renders": scorer.n_rendered,
     }
 
@@ -589,7 +593,8 @@ def evaluate_condition(dataset_dir, results_files: list[str], out_dir, names: li
             "recall_thresholds": "strict <", "visib_min_targets": 0.1, "image_size_px": _image_size_px(ds),
             "mspd_normalisation": "x 640 / image width",
             **vsd_settings(scores.vsd),
-            "matching": "per error type, greedy by score, top-k = inst_count, lowest error, threshold-free",
+            "matching": "greedy by score, top-k = inst_count, lowest error; recalls and ARs re-matched per "
+                        "threshold (and per tau for VSD) as bop_toolkit; AUCs and medians threshold-free",
             "holm_family_vs_baseline": "non-baseline methods x levels x binary metrics",
             "holm_family_vs_reference": "per method: levels x binary metrics",
             "n_units": scores.n_units, "n_scenes": boot.n_scenes,

@@ -3,11 +3,21 @@
 Per (scene, image, object) target with ``inst_count`` = k (``test_targets_bop19.json``):
 the estimates are sorted by decreasing score and the top k kept; each, in that order,
 takes the still-unmatched GT instance of the same object with the lowest error. GT
-instances left unmatched get error = inf (a failure at every threshold). Matching is
-done separately for each error type, as bop_toolkit does, but with one threshold-free
-greedy pass per error type (bop_toolkit re-matches per threshold; the two agree whenever
-an image holds one instance of the object). VSD, when asked for, is matched once per
-misalignment tolerance tau (bop_toolkit stores each tau as its own error type) and computed
+instances left unmatched get error = inf (a failure at every threshold).
+
+Two kinds of result come out of it:
+
+- **Recalls** (the 0.1 d / 5 px recalls, AR_MSSD, AR_MSPD, AR_VSD; :attr:`SplitErrors.hits`)
+  follow bop_toolkit exactly: ``eval_bop19_pose.py`` runs ``eval_calc_scores.py`` once per
+  correctness threshold (and, for VSD, once per tau, each tau being its own error file), and
+  ``pose_matching.match_poses`` matches an estimate only to a GT whose error is *below that
+  threshold* (its running best starts at the threshold), so an estimate that is wrong for every
+  free GT consumes none, and a lower-scored estimate can still take it. :func:`threshold_match`
+  does that matching for all thresholds (and taus) at once.
+- **Errors** (:attr:`SplitErrors.errors`, for the AUCs and medians, which have no threshold): one
+  threshold-free greedy pass per error type, each estimate taking its lowest-error free GT.
+
+The two agree whenever a target holds one instance (k = 1). VSD, when asked for, is computed
 only for the candidate pairs (top-k estimates x the target's GT instances).
 """
 
@@ -24,11 +34,20 @@ from PIL import Image
 from lightlab.bop import layout
 from lightlab.errors import DatasetError
 from lightlab.eval import metrics as M
+from lightlab.eval.vsd import VSD_THETAS
 from lightlab.io.atomic import read_json
 
 #: error types computed per (estimate, GT) pair; "rete" matches on max(re/5 deg, te/50 mm)
 ERROR_TYPES = ("add", "adds", "ad", "prj", "mssd", "mspd", "rete")
 VISIB_MIN = 0.1
+#: Recalls scored with bop_toolkit's per-threshold matching (:func:`threshold_match`): error
+#: type -> (divided by the diameter before thresholding, as ``eval_calc_scores.py``'s
+#: ``normalized_by_diameter``; the thresholds). ``mspd`` is already x 640 / width.
+RECALL_GRIDS: dict[str, tuple[bool, np.ndarray]] = {
+    "add": (True, np.array([0.1])), "adds": (True, np.array([0.1])), "ad": (True, np.array([0.1])),
+    "prj": (False, np.array([5.0])),
+    "mssd": (True, M.MSSD_THRESHOLDS_REL), "mspd": (False, M.MSPD_THRESHOLDS_PX),
+}
 
 
 def greedy_match(scores: np.ndarray, errors: np.ndarray, k: int) -> np.ndarray:
@@ -53,6 +72,35 @@ def greedy_match(scores: np.ndarray, errors: np.ndarray, k: int) -> np.ndarray:
         match[g] = e
         free[g] = False
     return match
+
+
+def threshold_match(errors: np.ndarray, thresholds) -> np.ndarray:
+    """bop_toolkit's ``pose_matching.match_poses`` inside one target, for every threshold at once.
+
+    ``errors`` (E, G, *S): the errors of the target's kept estimates, **already in decreasing
+    score order** (top k, as :func:`candidate_pairs` keeps them), against its G GT instances,
+    with optional extra axes S (VSD's tau); ``thresholds`` (n,). For each threshold (and each
+    index of S) independently, each estimate in turn takes the free GT with the lowest error
+    among those with error < threshold (strict; ties to the lowest GT index, as bop_toolkit's
+    scan in GT order with a strict ``<``); an estimate with no such GT takes none and leaves
+    every GT free for the next ones. Returns ``hits`` (G, *S, n) bool: GT g is matched (a true
+    positive) at that threshold."""
+    e = np.asarray(errors, dtype=np.float64)
+    th = np.asarray(thresholds, dtype=np.float64)
+    E, G = e.shape[:2]
+    rest = e.shape[2:]
+    # Internal layout (*S, n, G): one matching per (*S, n) cell, vectorised over the cells.
+    taken = np.zeros(rest + (len(th), G), dtype=bool)
+    if G == 0:
+        return np.zeros((0,) + rest + (len(th),), dtype=bool)
+    for i in range(E):
+        err = np.moveaxis(e[i], 0, -1)[..., None, :]            # (*S, 1, G)
+        cand = ~taken & (err < th[:, None])                      # (*S, n, G)
+        g = np.where(cand, err, np.inf).argmin(axis=-1)          # first lowest: lowest GT index
+        ok = np.take_along_axis(cand, g[..., None], axis=-1)[..., 0]
+        np.put_along_axis(taken, g[..., None], (ok | np.take_along_axis(taken, g[..., None], -1)[..., 0])[..., None],
+                          axis=-1)
+    return np.moveaxis(taken, -1, 0)
 
 
 @dataclass
@@ -95,8 +143,13 @@ class SplitErrors:
     image_width_px: np.ndarray
     errors: dict[str, np.ndarray] = field(default_factory=dict)
     n_estimates_used: int = 0
-    #: e_vsd per unit and tau (U, T), 1 when no estimate matched; None when VSD was not computed
+    #: e_vsd per unit and tau (U, T) of the estimate matched threshold-free per tau, 1 when none
+    #: (for inspection; AR_VSD comes from ``hits["vsd"]``); None when VSD was not computed
     vsd: np.ndarray | None = None
+    #: True positives per unit as bop_toolkit counts them (per-threshold matching): name ->
+    #: (U, n) bool over :data:`RECALL_GRIDS`'s thresholds, and ``"vsd"`` -> (U, T, n) over
+    #: (tau, theta) when VSD was computed
+    hits: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _image_width(ds, split: str, scene_id: int, im_id: int, cache: dict) -> int:
@@ -308,6 +361,27 @@ def match_vsd(units: dict, results, tkey: dict, kept: dict, pair_e: np.ndarray, 
     return out
 
 
+def vsd_hits(units: dict, tkey: dict, kept: dict, pair_e: np.ndarray, pair_u: np.ndarray, pair_vsd: np.ndarray,
+             vsd_units: np.ndarray, thetas) -> np.ndarray:
+    """VSD true positives per unit, tau and theta (U, T, n) as bop_toolkit scores them: one
+    thresholded matching (:func:`threshold_match`) per (tau, theta), because
+    ``eval_bop19_pose.py`` writes one error file per tau and runs ``eval_calc_scores.py`` on it
+    once per theta. ``vsd_units`` (U, T) is the per-tau matched e_vsd, exact for targets of one
+    instance (one kept estimate: matched iff its e_vsd < theta)."""
+    th = np.asarray(thetas, dtype=np.float64)
+    hits = vsd_units[:, :, None] < th
+    lookup = None
+    for key, order in kept.items():
+        us = tkey[key]
+        if len(us) == 1:
+            continue
+        if lookup is None:
+            lookup = {(int(e), int(u)): p for p, (e, u) in enumerate(zip(pair_e, pair_u))}
+        idx = np.array([[lookup[(int(e), u)] for u in us] for e in order])  # (E, G) pair indices
+        hits[us] = threshold_match(pair_vsd[idx], th)
+    return hits
+
+
 def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units: dict | None = None,
                    vsd=None) -> SplitErrors:
     """Match one results file (:class:`~lightlab.bop.results.Results`) against ``split`` and
@@ -317,13 +391,16 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
     U = len(units["obj_id"])
     tkey, kept, pair_e, pair_u = candidate_pairs(units, results)
     vsd_units = None
+    hits: dict[str, np.ndarray] = {}
     if vsd is not None:
         pair_vsd = vsd.pair_errors(split, units, results, pair_e, pair_u)
         vsd_units = match_vsd(units, results, tkey, kept, pair_e, pair_u, pair_vsd)
+        hits["vsd"] = vsd_hits(units, tkey, kept, pair_e, pair_u, pair_vsd, vsd_units, VSD_THETAS)
     errs = {name: np.full(U, np.inf) for name in ERROR_TYPES}
     errs["re"] = np.full(U, np.inf)
     errs["re_sym"] = np.full(U, np.inf)  # symmetry-aware, taken from the same pair as re
     errs["te"] = np.full(U, np.inf)
+    multi_hits: dict[str, list] = {}  # error type -> [(unit indices, hits (G, n))] of multi-instance targets
     if len(pair_e):
         pe = pair_errors(models, units["obj_id"][pair_u], results.R[pair_e], results.t_mm[pair_e],
                          units["R"][pair_u], units["t"][pair_u], units["K"][pair_u], units["width"][pair_u])
@@ -343,6 +420,10 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
                 continue
             for name in ERROR_TYPES:
                 mat = np.array([[pe[name][lookup[(int(e), u)]] for u in us] for e in order])
+                if name in RECALL_GRIDS:  # recalls: bop_toolkit's matching per threshold
+                    by_d, th = RECALL_GRIDS[name]
+                    multi_hits.setdefault(name, []).append(
+                        (us, threshold_match(mat / models[key[2]].diameter_mm if by_d else mat, th)))
                 m = greedy_match(results.score[order], mat, len(order))
                 for gi, ei in enumerate(m):
                     if ei >= 0:
@@ -353,7 +434,15 @@ def evaluate_split(ds, split: str, results, models: dict[int, ModelData], units:
                             errs["re_sym"][us[gi]] = pe["re_sym"][p]
                             errs["te"][us[gi]] = pe["te"][p]
     diam = np.array([models[int(o)].diameter_mm for o in units["obj_id"]]) if U else np.zeros(0)
+    # Recalls: a unit of a one-instance target is a true positive iff its one estimate's error is
+    # below the threshold (bop_toolkit: ``error / diameter < th`` where normalised); targets of
+    # several instances take the per-threshold matching computed above.
+    for name, (by_d, th) in RECALL_GRIDS.items():
+        e = errs[name] / diam if by_d else errs[name]
+        hits[name] = e[:, None] < th
+        for us, h in multi_hits.get(name, []):
+            hits[name][us] = h
     return SplitErrors(split=split, scene_id=units["scene_id"].astype(np.int64), im_id=units["im_id"].astype(np.int64),
                        obj_id=units["obj_id"].astype(np.int64), gt_id=units["gt_id"].astype(np.int64),
                        diameter_mm=diam, image_width_px=units["width"].astype(np.float64), errors=errs,
-                       n_estimates_used=int(sum(len(v) for v in kept.values())), vsd=vsd_units)
+                       n_estimates_used=int(sum(len(v) for v in kept.values())), vsd=vsd_units, hits=hits)

@@ -399,8 +399,10 @@ def mspd_normalised(mspd: np.ndarray, image_width_px) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- recall, AR, AUC
-MSSD_THRESHOLDS_REL = np.arange(1, 11) * 0.05   # x diameter
-MSPD_THRESHOLDS_PX = np.arange(1, 11) * 5.0     # px at 640 width
+# bop_toolkit's own expressions (eval_bop19_pose.py): np.arange(0.05, 0.51, 0.05) holds 0.3 where
+# np.arange(1, 11) * 0.05 holds 0.30000000000000004, which decides an error of exactly 0.3 d.
+MSSD_THRESHOLDS_REL = np.arange(0.05, 0.51, 0.05)   # x diameter
+MSPD_THRESHOLDS_PX = np.arange(5, 51, 5).astype(np.float64)   # px at 640 width (exact integers)
 
 
 def recall(errors, threshold) -> float:

@@ -10,11 +10,35 @@ pixel ray, mm, 0 = none):
 - ``e_vsd(tau) = (#{p in V & V^ : |D^ - D| / diameter >= tau} + #(V xor V^)) / #(V | V^)``, and 1
   when the union is empty.
 
-BOP19 settings: delta = 15 mm, tau = 0.05..0.50 (x diameter, step 0.05), correctness thresholds
-theta = 0.05..0.50 (step 0.05); AR_VSD = mean over (tau, theta) of recall(e_vsd(tau) < theta).
-When the projections of the model's bounding spheres at the two poses do not overlap
-(bop_toolkit's ``misc.overlapping_sphere_projections``), e_vsd = 1 at every tau without
-rendering. VSD compares visible surfaces, so symmetric objects need no symmetry loop.
+BOP19 settings (``scripts/eval_bop19_pose.py``): delta = 15 mm (``vsd_deltas``), tau =
+0.05..0.50 with ``vsd_normalized_by_diameter`` (the pixel distances are divided by the diameter,
+so tau is x diameter), step cost (``dists >= tau``), correctness thresholds theta = 0.05..0.50.
+The test depth is bop_toolkit's: ``inout.load_depth`` (float32) ``*= depth_scale`` (float32),
+converted to distance as ``misc.depth_im_to_dist_im_fast`` does. When the projections of the
+model's bounding spheres at the two poses do not overlap (``misc.overlapping_sphere_projections``),
+e_vsd = 1 at every tau without rendering; when neither pose is visible (empty union, e.g. both
+outside the image), e_vsd = 1 too. VSD compares visible surfaces, so symmetric objects need no
+symmetry loop.
+
+**How AR_VSD is scored (bop_toolkit, read in ``eval_calc_errors.py``, ``eval_bop19_pose.py``,
+``eval_calc_scores.py``, ``pose_matching.match_poses``, ``score.calc_localization_scores``).**
+``eval_calc_errors.py`` writes one error file per tau (``error=vsd_ntop=-1_delta=15.000_tau=...``),
+each holding the e_vsd(tau) of the top-``inst_count`` estimates against the image's GT of their
+object. ``eval_bop19_pose.py`` then runs ``eval_calc_scores.py`` once per (tau, theta) pair, 100
+runs, each matching *afresh*: ``match_poses`` walks the estimates by decreasing score, and each
+takes, among the still-free valid GT, the one of lowest error **below theta** (its running best
+starts at the threshold, compared with a strict ``<``); an estimate with no such GT is left
+unmatched and takes nothing. The recall of a run is (matched GT) / (targets), pooled over all
+targets; AR_VSD is the plain mean of the 100 recalls, and BOP AR the mean of AR_VSD, AR_MSSD and
+AR_MSPD (``bop19_average_recall``).
+
+Why lightlab re-matches per (tau, theta) rather than once per tau: with several instances of
+one object in an image, a threshold-free pass lets a high-scored estimate that is wrong for every
+GT consume the GT it is least wrong for, so a lower-scored estimate that is correct for that GT
+can no longer take it. bop_toolkit's thresholded matching leaves that GT free, so the two give
+different recalls (``tests/test_eval_vsd.py`` builds such a case). For a target of one instance
+they agree. :func:`lightlab.eval.matching.vsd_hits` scores it; :func:`vsd_ar_per_target` is the
+one-instance shortcut.
 """
 
 from __future__ import annotations
@@ -96,22 +120,27 @@ def sphere_projections_overlap(radius_mm: float, t_e_mm: np.ndarray, t_g_mm: np.
 
 
 def vsd_ar_per_target(errors: np.ndarray, thetas=VSD_THETAS) -> np.ndarray:
-    """AR_VSD per target from its e_vsd per tau (U, T): the fraction of (tau, theta) pairs with
-    e_vsd(tau) < theta (strict). The mean over targets is BOP's AR_VSD."""
+    """AR_VSD per target from its matched e_vsd per tau (U, T): the fraction of (tau, theta)
+    pairs with e_vsd(tau) < theta (strict). Exact for targets of one instance only; several
+    instances need the per-(tau, theta) matching of :func:`lightlab.eval.matching.vsd_hits`,
+    which the evaluator uses."""
     e = np.asarray(errors, dtype=np.float64)
     th = np.asarray(thetas, dtype=np.float64)
     return (e[..., None] < th).mean(axis=(-2, -1))
 
 
 def dist_from_depth_window(depth_mm: np.ndarray, K: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
-    """Distance along the pixel ray (mm) of the Z-depth ``depth_mm`` (H, W; mm, 0 = none) inside
-    ``window`` = (u0, u1, v0, v1): ``depth * sqrt(((u - cx)/fx)^2 + ((v - cy)/fy)^2 + 1)`` at integer
-    pixel centres, as :func:`lightlab.bop.gt_info.dist_from_depth` over the whole image."""
+    """Distance along the pixel ray (mm, float64) of the Z-depth ``depth_mm`` (H, W; mm, 0 = none)
+    inside ``window`` = (u0, u1, v0, v1), at integer pixel centres: with x = (u - cx)/fx and
+    y = (v - cy)/fy, ``sqrt((x d)^2 + (y d)^2 + d^2)`` in that order of operations, as
+    bop_toolkit's ``misc.depth_im_to_dist_im_fast`` rounds it (equal to
+    :func:`lightlab.bop.gt_info.dist_from_depth`'s ``d sqrt(x^2 + y^2 + 1)`` to ~1 ulp)."""
     u0, u1, v0, v1 = window
     K = np.asarray(K, dtype=np.float64)
     xs = (np.arange(u0, u1, dtype=np.float64) - K[0, 2]) / K[0, 0]
     ys = (np.arange(v0, v1, dtype=np.float64) - K[1, 2]) / K[1, 1]
-    return np.asarray(depth_mm, dtype=np.float64)[v0:v1, u0:u1] * np.sqrt(xs[None, :] ** 2 + ys[:, None] ** 2 + 1.0)
+    d = np.asarray(depth_mm)[v0:v1, u0:u1]
+    return np.sqrt((xs[None, :] * d) ** 2 + (ys[:, None] * d) ** 2 + d.astype(np.float64) ** 2)
 
 
 def _union_window(a: ModelDistance, b: ModelDistance) -> tuple[int, int, int, int] | None:
@@ -159,7 +188,8 @@ class VsdScorer:
 
     def _test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
         try:
-            depth = self.ds.read_depth_mm(split, scene_id, im_id)
+            # float32, as bop_toolkit loads it: the rounding can decide a pixel at exactly delta
+            depth = self.ds.read_depth_mm(split, scene_id, im_id, dtype=np.float32)
         except DatasetError as exc:
             first = exc.problems[0]
             raise DatasetError("VSD needs the scene's depth images", file=first.file or str(self.ds.root / split),
