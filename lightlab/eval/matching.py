@@ -342,8 +342,10 @@ def candidate_pairs(units: dict, results) -> tuple[dict, dict, np.ndarray, np.nd
 
 def match_vsd(units: dict, results, tkey: dict, kept: dict, pair_e: np.ndarray, pair_u: np.ndarray,
               pair_vsd: np.ndarray) -> np.ndarray:
-    """Per-unit e_vsd (U, T) from the pairs' e_vsd ``pair_vsd`` (P, T): one greedy matching per
-    tau, as bop_toolkit scores each tau as its own error type; 1 where no estimate matched."""
+    """Per-unit e_vsd (U, T) from the pairs' e_vsd ``pair_vsd`` (P, T): one threshold-free greedy
+    matching per tau (bop_toolkit writes each tau as its own error file); 1 where no estimate
+    matched. For inspection and for one-instance targets: the recalls need the per-(tau, theta)
+    matching of :func:`vsd_hits`."""
     U, T = len(units["obj_id"]), pair_vsd.shape[1]
     out = np.ones((U, T))
     lookup = {(int(e), int(u)): p for p, (e, u) in enumerate(zip(pair_e, pair_u))}
