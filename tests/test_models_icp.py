@@ -124,3 +124,26 @@ def test_study_stress_spec_errors(tmp_path):
                  "stress:\n  - {name: 'bad name', overrides: {camera.exposure.mode: fixed}}\n")
     with pytest.raises(RecipeError, match="stress"):
         load_study(p)
+
+
+def test_icp_flips_repair_a_pose_turned_180_degrees():
+    """The voting's typical failure: the pose turned 180 deg about an object axis. Plain ICP
+    stays there; the flip hypotheses find the right pose, and a right pose is kept as it is."""
+    from lightlab.models.icp import icp_refine_flips
+
+    mesh = _mug_like_mesh()
+    model = icp_model_from_mesh(mesh.vertices, mesh.faces)
+    centre = (mesh.bounds[0] + mesh.bounds[1]) / 2
+    R_gt = Rotation.from_euler("xyz", [20, 10, 35], degrees=True).as_matrix()
+    t_gt = np.array([5.0, 8.0, 420.0])
+    obs = _visible_points(mesh, R_gt, t_gt)
+    diameter = float(np.linalg.norm(mesh.extents))
+    Rf = Rotation.from_euler("z", 180, degrees=True).as_matrix()
+    R0 = Rotation.from_rotvec(np.radians(4.0) * np.array([1.0, 0.0, 0.0])).as_matrix() @ R_gt @ Rf
+    t0 = t_gt + R_gt @ (centre - Rf @ centre)
+    R_plain, _, _ = icp_refine(obs, model, R0, t0, diameter)
+    assert _rot_err_deg(R_plain, R_gt) > 90  # plain ICP keeps the flip
+    R, t, err = icp_refine_flips(obs, model, R0, t0, diameter, centre)
+    assert _rot_err_deg(R, R_gt) < 2.0 and np.linalg.norm(t - t_gt) < 2.0 and err < 2.0
+    R_keep, _, _ = icp_refine_flips(obs, model, R_gt, t_gt, diameter, centre)
+    assert _rot_err_deg(R_keep, R_gt) < 1.0

@@ -46,6 +46,9 @@ def register(subparsers) -> None:
     p.add_argument("--icp-iters", type=int, default=0,
                    help="rgbd: refine each voted pose by this many point-to-plane ICP iterations against the depth "
                         "points the network segments (PVN3D+ICP; 20 converges on the study data)")
+    p.add_argument("--icp-flips", action="store_true",
+                   help="rgbd, with --icp-iters: also start ICP from the pose turned 180 deg about each object axis "
+                        "and keep a flip that fits the depth clearly better (repairs the voting's flipped poses)")
     p.set_defaults(func=cmd_predict)
 
     p = subparsers.add_parser("study", help="baseline vs ECA vs SimAM across light levels (resumable)")
@@ -94,7 +97,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from lightlab.models.train import predict
 
     s = predict(args.checkpoint, args.dataset, args.split, args.out, threads=args.threads, device=args.device,
-                icp_iters=args.icp_iters)
+                icp_iters=args.icp_iters, icp_flips=args.icp_flips)
     _log(f"{args.out}: {s['n_estimates']} estimates for {s['n_targets']} targets of {args.split}")
     return 0
 

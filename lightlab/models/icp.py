@@ -85,3 +85,43 @@ def icp_refine(points_mm: np.ndarray, model: IcpModel, R: np.ndarray, t_mm: np.n
         if np.linalg.norm(x[:3]) < np.radians(0.01) and np.linalg.norm(dt) < 0.01:
             break
     return R, t, rms
+
+
+def fit_error_mm(points_mm: np.ndarray, model: IcpModel, R: np.ndarray, t_mm: np.ndarray, diameter_mm: float) -> float:
+    """Mean distance (mm) of the observed points to the nearest camera-facing model point under
+    the pose (R, t), each distance capped at 0.2 x ``diameter_mm``: a fit score where lower is
+    better; untrimmed, so poses that leave points unexplained pay for them."""
+    p = np.asarray(points_mm, np.float64)
+    facing = np.einsum("ij,ij->i", model.normals @ R.T, model.points_mm @ R.T + t_mm) < 0
+    if facing.sum() < 3:
+        facing[:] = True
+    dist, _ = cKDTree(model.points_mm[facing]).query((p - t_mm) @ R)
+    return float(np.mean(np.minimum(dist, 0.2 * float(diameter_mm))))
+
+
+FLIP_AXES = ("x", "y", "z")
+
+
+def icp_refine_flips(points_mm: np.ndarray, model: IcpModel, R: np.ndarray, t_mm: np.ndarray, diameter_mm: float,
+                     centre_mm: np.ndarray, iters: int = 20, margin: float = 0.7) -> tuple[np.ndarray, np.ndarray, float]:
+    """ICP from the voted pose and from it turned 180 deg about each model axis through the
+    object's centre ``centre_mm`` (the voting's typical failure on near-symmetric objects is
+    such a flip). A flip replaces the voted pose only when its :func:`fit_error_mm` is below
+    ``margin`` times the voted pose's (a partial view of a near-symmetric object fits a wrong
+    flip almost as well). Returns the chosen refined pose and its fit error."""
+    c = np.asarray(centre_mm, np.float64)
+    best = None
+    for axis in (None,) + FLIP_AXES:
+        if axis is None:
+            R0, t0 = np.asarray(R, np.float64), np.asarray(t_mm, np.float64)
+        else:
+            Rf = Rotation.from_euler(axis, 180, degrees=True).as_matrix()
+            # x' = Rf (x - c) + c in the model frame, so the pose becomes (R Rf, t + R (c - Rf c))
+            R0, t0 = R @ Rf, t_mm + R @ (c - Rf @ c)
+        Rr, tr, _ = icp_refine(points_mm, model, R0, t0, diameter_mm, iters=iters)
+        err = fit_error_mm(points_mm, model, Rr, tr, diameter_mm)
+        if best is None:
+            best, voted_err = (Rr, tr, err), err
+        elif err < margin * voted_err and err < best[2]:
+            best = (Rr, tr, err)
+    return best

@@ -140,9 +140,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     tr = spec.training
     split_levels = list(zip(test_splits, levels))
 
-    def prediction_sets(family: str) -> list[tuple[str, str, list, int]]:
-        """(dataset, results folder, [(split, level)], ICP iterations) a unit is predicted on."""
-        icp = tr.icp_iters if family == "rgbd" else 0
+    def prediction_sets(family: str) -> list[tuple[str, str, list, tuple]]:
+        """(dataset, results folder, [(split, level)], (ICP iterations, ICP flips)) a unit is predicted on."""
+        icp = (tr.icp_iters, tr.icp_flips and tr.icp_iters > 0) if family == "rgbd" else (0, False)
         return [(str(ds_dir), str(out / "results"), split_levels, icp)] + [
             (str(d), str(out / f"results-{c}"), split_levels, icp) for c, d in stress_ds.items()]
 
@@ -717,8 +717,8 @@ def _train_unit(item, log=None) -> str:
         else:  # the unrefined checkpoint, byte for byte
             atomic_write_bytes(udir / "model.pt", base.read_bytes())
         atomic_write_json(udir / "done.json", rec, pretty=True)
-    for ds_dir, res_dir, split_levels, icp_iters in predictions:
-        _predict_unit(name, udir, ds_dir, res_dir, split_levels, cfg.threads, log, icp_iters)
+    for ds_dir, res_dir, split_levels, icp in predictions:
+        _predict_unit(name, udir, ds_dir, res_dir, split_levels, cfg.threads, log, icp)
     return name
 
 
@@ -730,7 +730,7 @@ def _portable(ck: dict, udir: Path) -> dict:
                                                                          Path(udir).resolve())}}
 
 
-def _prediction_current(csv: Path, model: Path, sha: str, icp_iters: int) -> bool:
+def _prediction_current(csv: Path, model: Path, sha: str, icp: tuple) -> bool:
     """Whether ``csv`` (and its ``.gates.json``) was predicted by this checkpoint with these ICP
     settings (a prediction from another checkpoint, e.g. before the refiner, is redone)."""
     side = Path(str(csv) + ".gates.json")
@@ -739,7 +739,8 @@ def _prediction_current(csv: Path, model: Path, sha: str, icp_iters: int) -> boo
     rec = read_json(side)
     made_by = rec.get("checkpoint_sha256")
     same_model = made_by == sha if made_by else csv.stat().st_mtime >= model.stat().st_mtime
-    return same_model and int(rec.get("icp_iters", 0)) == int(icp_iters)
+    return same_model and (int(rec.get("icp_iters", 0)), bool(rec.get("icp_flips", False))) == (int(icp[0]),
+                                                                                                  bool(icp[1]))
 
 
 def _results_csv(res_dir, name: str, level: str) -> Path:
@@ -754,21 +755,22 @@ def _stale_predictions(name: str, udir: Path, predictions: list) -> int:
                for _, r, split_levels, icp in predictions for _, lv in split_levels)
 
 
-def _predict_unit(name, udir, ds_dir, res_dir, split_levels, threads, log=None, icp_iters: int = 0) -> list[str]:
+def _predict_unit(name, udir, ds_dir, res_dir, split_levels, threads, log=None, icp: tuple = (0, False)) -> list[str]:
     """Predict ``split_levels`` [(split, level)] of ``ds_dir`` with the unit's ``model.pt`` into
-    ``res_dir`` (files that are current are kept); returns the CSV paths in level order."""
+    ``res_dir`` (files that are current are kept), with ``icp`` = (ICP iterations, flips);
+    returns the CSV paths in level order."""
     model = Path(udir) / "model.pt"
     sha = file_sha256(model)
     files = []
     for sp, lv in split_levels:
         csv = _results_csv(res_dir, name, lv)
-        if not _prediction_current(csv, model, sha, icp_iters):
+        if not _prediction_current(csv, model, sha, icp):
             csv.parent.mkdir(parents=True, exist_ok=True)
             t0 = time.perf_counter()
-            summ = predict(model, ds_dir, sp, csv, threads=threads, icp_iters=icp_iters)
+            summ = predict(model, ds_dir, sp, csv, threads=threads, icp_iters=icp[0], icp_flips=icp[1])
             if log:
                 log(f"[{name}] predicted {sp} of {Path(ds_dir).name}"
-                    + (f" with {icp_iters} ICP iterations" if icp_iters else "")
+                    + (f" with {icp[0]} ICP iterations" + (" and flips" if icp[1] else "") if icp[0] else "")
                     + f": {summ['n_estimates']} estimates in {time.perf_counter() - t0:.0f} s")
         files.append(str(csv))
     return files
@@ -1082,6 +1084,7 @@ def render_report(res: dict, timing: dict | None = None) -> str:
           "These numbers are on lightlab renders with CPU-sized models trained from scratch "
           f"({refiner}; see `lightlab/models/rgb.py`; "
           + (f"RGB-D poses refined by {tr['icp_iters']} point-to-plane ICP iterations against the depth points the "
-             "network segments, `lightlab/models/icp.py`" if tr.get("icp_iters") else "RGB-D poses as voted, no ICP")
+             "network segments" + (", also from the voted pose's 180 deg flips" if tr.get("icp_flips") else "")
+             + ", `lightlab/models/icp.py`" if tr.get("icp_iters") else "RGB-D poses as voted, no ICP")
           + "). They do not reproduce the papers' figures.", ""]
     return "\n".join(L)

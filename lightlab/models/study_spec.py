@@ -110,6 +110,8 @@ class TrainingSpec(_Strict):
     icp_iters: int = Field(0, ge=0, le=200, description="RGB-D, at prediction: point-to-plane ICP iterations refining "
                            "each voted pose against the depth points the network segments (PVN3D+ICP; 0: none). "
                            "Not a model setting: changing it redoes the RGB-D predictions, not the training")
+    icp_flips: bool = Field(False, description="RGB-D, with icp_iters: also start ICP from the voted pose turned 180 deg "
+                            "about each object axis, keeping a flip only when it fits the depth clearly better")
 
     def train_config(self, dataset: str, variant: "VariantSpec", seed: int, refiner_steps: int) -> TrainConfig:
         """The TrainConfig of one unit: every shared field from this spec, the family's steps,

@@ -554,13 +554,15 @@ def format_results_csv(rows: list[dict]) -> str:
 
 
 def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: str | Path,
-            threads: int = 1, device: str = "cpu", icp_iters: int = 0) -> dict:
+            threads: int = 1, device: str = "cpu", icp_iters: int = 0, icp_flips: bool = False) -> dict:
     """Estimate every target of ``split`` (test_targets_bop19.json restricted to the split's
     images, or every GT object if the file is absent); write the CSV atomically. The time
     column is the wall time of all estimates of that image. Returns a summary with the mean
     attention-gate statistics. ``icp_iters`` > 0 (RGB-D only): refine each voted pose by that
     many point-to-plane ICP iterations against the depth points the network segments, on the
-    dataset's ``models_eval`` surfaces (PVN3D+ICP; :mod:`lightlab.models.icp`)."""
+    dataset's ``models_eval`` surfaces (PVN3D+ICP; :mod:`lightlab.models.icp`); ``icp_flips``
+    also starts ICP from the pose turned 180 deg about each object axis and keeps a flip that
+    fits the depth clearly better (4x the ICP cost)."""
     check_device(device)
     setup_determinism(0, threads, device)
     model, ckpt = load_checkpoint(checkpoint)
@@ -603,7 +605,8 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
                         R, t, s = estimate_rgb(model, f, objects[oid], cache)
                         ests.append((oid, R, t, s))
             else:
-                ests = estimate_rgbd(model, f, objects, cls_of, per_image[key], icp=icp, icp_iters=icp_iters)
+                ests = estimate_rgbd(model, f, objects, cls_of, per_image[key], icp=icp, icp_iters=icp_iters,
+                                     icp_flips=icp_flips)
         dt = time.perf_counter() - t0
         gates.append(gate_stats(model))
         for oid, R, t, s in ests:
@@ -613,6 +616,8 @@ def predict(checkpoint: str | Path, dataset: str | Path, split: str, out_csv: st
                "checkpoint_sha256": file_sha256(checkpoint)}
     if icp is not None:
         summary["icp_iters"] = icp_iters
+        if icp_flips:
+            summary["icp_flips"] = True
     atomic_write_json(str(out_csv) + ".gates.json", summary, pretty=True)
     return summary
 
