@@ -25,7 +25,9 @@ import numpy as np
 
 from lightlab import types as T
 from lightlab.bop.reader import BopDataset
+from lightlab.errors import LightlabError
 from lightlab.io.atomic import read_png
+from lightlab.pipeline.cluster import ray_address, ray_executor
 from lightlab.pipeline.run import RunSummary, Shard, render_plan
 from lightlab.eval.api import evaluate as _evaluate_results
 from lightlab.plan.build import plan_from_file, plan_from_mapping
@@ -47,13 +49,31 @@ def check(recipe: str | Path | dict, overrides: dict | None = None, *, allow_ext
 
 def render(recipe: str | Path | dict, out_dir: str | Path, overrides: dict | None = None, *, workers: int = 1,
            limit: int | None = None, shard: str | None = None, overwrite: bool = False, progress: bool = True,
-           allow_external_paths: bool = False, base_dir: str | Path | None = None) -> RunSummary:
+           allow_external_paths: bool = False, base_dir: str | Path | None = None, ray: bool | str | None = None,
+           ray_cpus: int = 2) -> RunSummary:
     """Render (or resume) a recipe into a BOP dataset at ``out_dir``, as ``lightlab render``.
     ``shard`` is ``"i/n"``; ``limit`` caps scenes per split. Returns the run summary
-    (images, wall time in s, achieved-level errors in EV, clipped fractions)."""
+    (images, wall time in s, achieved-level errors in EV, clipped fractions).
+
+    ``ray`` (as ``render --ray``, extra ``lightlab[ray]``): ``True`` or ``"local"`` renders every
+    scene as a task on a local Ray instance started for this call, ``"HOST:PORT"`` (or
+    ``"auto"``) on that running cluster; each task reserves ``ray_cpus`` CPUs (its render
+    threads). ``out_dir`` must then be a folder every node sees at the same path (checked
+    first); the bytes equal a local run's. ``workers`` and ``ray`` exclude each other."""
+    use_ray, address = ray_address(ray)
+    if use_ray and workers > 1:
+        raise LightlabError("workers and ray exclude each other (Ray schedules the scenes on its nodes)",
+                            where="workers", expected="workers=1 with ray=, and ray_cpus=N for each scene's CPUs",
+                            found=str(workers))
     plan = _plan(recipe, overrides, allow_external_paths, base_dir)
-    return render_plan(plan, out_dir, workers=workers, shard=Shard.parse(shard) if shard else None, limit=limit,
-                       overwrite=overwrite, progress=progress)
+    executor = ray_executor(address, ray_cpus) if use_ray else None
+    try:
+        return render_plan(plan, out_dir, workers=workers, shard=Shard.parse(shard) if shard else None, limit=limit,
+                           overwrite=overwrite, progress=progress, executor=executor,
+                           check_root=executor.check_root if executor else None)
+    finally:
+        if executor is not None:
+            executor.shutdown()
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,8 @@ import warnings
 
 from lightlab import __version__
 from lightlab.errors import USER_ERROR_EXIT_CODE, LightlabError
+# no Ray import here: only a --ray run loads Ray (lightlab.pipeline.cluster)
+from lightlab.pipeline.cluster import add_ray_arguments, ray_address, ray_executor
 
 # file-system failures the user can fix; they exit 2 with the file named, not a traceback
 _USER_FIXABLE_ERRNOS = {
@@ -62,9 +64,6 @@ def allow_external_paths_flag(p) -> None:
                         "scenes/ (off by default, so a recipe from elsewhere cannot read arbitrary files)")
 
 
-RAY_LOCAL = "local"  # `--ray` without an address: a Ray instance of this machine, for this run
-
-
 def cmd_render(args) -> int:
     from lightlab.pipeline.estimate import CALIBRATE_ABOVE_PIXEL_SAMPLES, estimate_plan, over_limits, pixel_samples
     from lightlab.pipeline.run import Shard, render_plan
@@ -93,11 +92,7 @@ def cmd_render(args) -> int:
                                 expected="a smaller plan, or --yes to start it anyway")
     ray_exec = None
     if args.ray is not None:
-        try:
-            from lightlab.pipeline.ray_exec import RayExecutor
-        except ImportError as exc:
-            raise LightlabError(f"--ray needs Ray: {exc}", expected="pip install 'lightlab[ray]'") from None
-        ray_exec = RayExecutor(None if args.ray == RAY_LOCAL else args.ray, args.ray_cpus)
+        ray_exec = ray_executor(ray_address(args.ray)[1], args.ray_cpus)
     try:
         summary = render_plan(plan, args.out, workers=args.workers, shard=shard, limit=args.limit,
                               overwrite=args.overwrite, progress=not args.quiet, executor=ray_exec,
@@ -233,14 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=positive_int, help="render at most N scenes per split (N >= 1)")
     p.add_argument("--workers", type=positive_int, default=1, help="parallel render processes on this machine")
     p.add_argument("--shard", help="render part i of n (e.g. 0/4); merge with `lightlab merge`")
-    p.add_argument("--ray", nargs="?", const=RAY_LOCAL, default=None, metavar="ADDRESS",
-                   help="render each scene as a Ray task (pip install 'lightlab[ray]'): alone, on a local Ray "
-                        "instance started for this run; with the HOST:PORT of `ray start --head`, on that "
-                        "cluster. --out must be a folder every node sees at the same path (checked first). "
-                        "Byte-identical to a local run; rerun the same command to resume. Put it after the recipe "
-                        "(an ADDRESS may follow it)")
-    p.add_argument("--ray-cpus", type=positive_int, default=2, metavar="N",
-                   help="CPUs each scene task reserves on its node, = its render threads (default 2)")
+    add_ray_arguments(p, "each scene", "CPUs each scene task reserves on its node, = its render threads")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset from a different recipe")
     p.add_argument("--quiet", action="store_true", help="no progress bar, and a one-line summary instead of the table")
     p.add_argument("--yes", action="store_true",

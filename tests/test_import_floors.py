@@ -30,9 +30,10 @@ FLOOR_OF = {pkg: i for i, floor in enumerate(FLOORS) for pkg in floor}
 # rendering/denoise.py loads the optional pyoidn only when a recipe asks for OIDN (pyoidn imports
 # torch whenever torch is installed: ~2 s and hundreds of MB in every render process otherwise);
 # eval/vsd.py loads the model renderer (Mitsuba) only when VSD is asked for, so the evaluator and
-# its metric code stay usable and testable without Mitsuba.
+# its metric code stay usable and testable without Mitsuba; pipeline/cluster.py loads Ray (the
+# optional extra lightlab[ray]) only when a render or study is given --ray / ray=.
 BODY_IMPORTS_ALLOWED = {"cli.py", "bop/cli.py", "eval/cli.py", "models/cli.py", "viz/cli.py", "__init__.py",
-                        "rendering/denoise.py", "eval/vsd.py"}
+                        "rendering/denoise.py", "eval/vsd.py", "pipeline/cluster.py"}
 # Upward imports allowed: only that same lazy __getattr__ (lightlab -> api).
 LAZY_UPWARD = {("lightlab", "api")}
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from lightlab.pipeline.cluster import add_ray_arguments  # no Ray import: that happens only for a --ray run
+
 
 def register(subparsers) -> None:
     """Add the models' sub-commands; each handler is stored as ``func``."""
@@ -52,6 +54,9 @@ def register(subparsers) -> None:
                    help="train and predict nothing: recompute the statistics and report from the results CSVs in "
                         "OUT/results and the units' records (a committed result folder, without checkpoints)")
     p.add_argument("--dataset", metavar="DIR", help="a rendered copy of the study's dataset, instead of OUT/dataset")
+    add_ray_arguments(p, "each scene of the study's dataset render and each study unit (train, refine and predict "
+                         "of one variant and seed, reserving its training.threads CPUs)",
+                      "CPUs each scene task of the dataset render reserves, = its render threads")
     p.set_defaults(func=cmd_study)
 
 
@@ -94,6 +99,6 @@ def cmd_study(args: argparse.Namespace) -> int:
     from lightlab.models.study import run_study
 
     res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths,
-                    score_only=args.score_only, dataset_dir=args.dataset)
+                    score_only=args.score_only, dataset_dir=args.dataset, ray=args.ray, ray_cpus=args.ray_cpus)
     _log(f"report: {args.out}/study_report.md ({res['timing']['wall_s']:.0f} s)")
     return 0

@@ -44,6 +44,7 @@ from lightlab.models.diagnostics import selector_top1
 from lightlab.models.study_stats import detection_summary, family_statistics, preregistered
 from lightlab.models.study_spec import DATASET_NAME, family_steps, load_study, method_name
 from lightlab.models.train import load_checkpoint, predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
+from lightlab.pipeline.cluster import ray_address, ray_calls, ray_executor, ray_session
 from lightlab.pipeline.progress import format_duration
 from lightlab.pipeline.run import render_recipe
 
@@ -65,7 +66,8 @@ def _study_file(study_path: Path, where: str, value: str, allow_external_paths: 
 
 
 def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_external_paths: bool = False,
-              score_only: bool = False, dataset_dir: str | Path | None = None) -> dict:
+              score_only: bool = False, dataset_dir: str | Path | None = None, ray: bool | str | None = None,
+              ray_cpus: int = 2) -> dict:
     """Run (or resume) a study; returns the ``study.json`` content plus ``timing``. The study
     file is validated in full (metric names and pre-registered levels included) before anything
     is rendered or trained. The dataset recipe or folder it names must lie inside the study
@@ -75,12 +77,34 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     from the results CSVs (and their ``.gates.json``) in ``out_dir/results`` and the units'
     ``done.json`` / ``selector.json`` -- what a committed result folder keeps, without
     checkpoints. ``dataset_dir``: a rendered copy of the study's dataset to use instead of
-    ``out_dir/dataset`` (the render is deterministic, so any copy gives the same numbers)."""
+    ``out_dir/dataset`` (the render is deterministic, so any copy gives the same numbers).
+
+    ``ray`` (as ``study --ray``, extra ``lightlab[ray]``): ``True`` / ``"local"`` (a local Ray
+    instance for this call) or a running cluster's ``"HOST:PORT"``. The study's dataset render
+    then runs each scene as a Ray task reserving ``ray_cpus`` CPUs, and each unit (train,
+    refine and predict of one (variant, seed)) is a task reserving :func:`unit_resources`
+    (its torch threads; a GPU when it runs on CUDA). ``out_dir`` must be a folder every node
+    sees at the same path (probed first). ``study.json`` and the results CSVs are byte for byte
+    a local run's; ``training.workers`` is not used (Ray schedules the units)."""
+    use_ray, address = ray_address(ray)
+    session = ray_session(address) if use_ray and not score_only else None
+    try:
+        return _run_study(study_path, out_dir, log, allow_external_paths, score_only, dataset_dir, session, ray_cpus)
+    finally:
+        if session is not None:
+            session.shutdown()
+
+
+def _run_study(study_path, out_dir, log, allow_external_paths: bool, score_only: bool, dataset_dir, session,
+               ray_cpus: int) -> dict:
     study_path = Path(study_path)
     spec = load_study(study_path)
     out = Path(out_dir)
     (out / "units").mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
+    if session is not None:
+        log(f"Ray: checking that every node sees {out.resolve()}")
+        session.check_root(out)
 
     # 1. dataset
     if dataset_dir is not None:
@@ -103,8 +127,13 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             t0 = time.perf_counter()
             # the render is resumable on its own, shows progress, and uses every core
             dataset_recipe = _study_file(study_path, "dataset.recipe", spec.dataset.recipe, allow_external_paths)
-            render_recipe(str(dataset_recipe), str(ds_dir), spec.dataset.overrides or None, allow_external_paths,
-                          workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
+            if session is None:
+                render_recipe(str(dataset_recipe), str(ds_dir), spec.dataset.overrides or None, allow_external_paths,
+                              workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
+            else:  # each scene a Ray task, on the same connection as the units
+                ex = ray_executor(session.address, ray_cpus, session=session)
+                render_recipe(str(dataset_recipe), str(ds_dir), spec.dataset.overrides or None, allow_external_paths,
+                              progress=True, executor=ex, check_root=ex.check_root)
             atomic_write_json(marker, {"recipe": spec.dataset.recipe, "render_s": time.perf_counter() - t0}, pretty=True)
         else:
             log(f"reusing rendered dataset {ds_dir}")
@@ -149,7 +178,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
             cfg = tr.train_config(str(ds_dir), v, seed, want_refiner)
             todo.append((name, cfg, str(udir), str(out / "results"), list(zip(test_splits, levels))))
     if todo:
-        if tr.workers > 1 and len(todo) > 1:
+        if session is not None:
+            _run_units_ray(todo, session, out, log)
+        elif tr.workers > 1 and len(todo) > 1:
             _run_units_parallel(todo, tr.workers, out / "logs", log)
         else:
             for item in todo:
@@ -424,20 +455,22 @@ def _run_units_parallel(todo: list, workers: int, log_dir: Path, log) -> None:
 
 
 def _status_line(todo: list, finished: dict[str, float], family: dict[str, str], log_dir: Path, workers: int,
-                 elapsed_s: float) -> str:
+                 elapsed_s: float, started: set[str] | None = None, failed: set[str] | None = None) -> str:
     """``units 7/30 done, 2 running, 21 waiting, elapsed 12:03, ETA ~41:00 | unit: last line``.
     ETA: each waiting unit costs the mean time of its family's finished units (else the
-    running ones' step rate, else the other families' mean), spread over the workers."""
+    running ones' step rate, else the other families' mean), spread over the workers.
+    A unit runs when its log exists, or (``started`` given: Ray) when it is in ``started``;
+    ``failed`` (Ray) adds ``, N failed`` after the waiting count, and those units cost nothing."""
     now = time.time()
     running, waiting, remaining = [], [], 0.0
     mean = {f: float(np.mean([t for n, t in finished.items() if family[n] == f]))
             for f in set(family.values()) if any(family[n] == f for n in finished)}
     for name, *_ in todo:
-        if name in finished:
+        if name in finished or (failed and name in failed):
             continue
         path = log_dir / f"{name}.log"
-        if path.is_file():
-            text = path.read_text(errors="replace").strip().splitlines()
+        if (name in started) if started is not None else path.is_file():
+            text = path.read_text(errors="replace").strip().splitlines() if path.is_file() else []
             last = text[-1] if text else ""
             starts = [float(m.group(1)) for ln in text if (m := _START_RE.match(ln))]
             spent = max(0.0, now - starts[-1]) if starts else 0.0
@@ -455,7 +488,58 @@ def _status_line(todo: list, finished: dict[str, float], family: dict[str, str],
         remaining += sum(mean.get(family[n], fallback) for n in waiting)
         eta = ("~" if rough else "") + format_duration(remaining / max(1, workers))
     return (f"units {len(finished)}/{len(todo)} done, {len(running)} running, {len(waiting)} waiting, "
-            f"elapsed {format_duration(elapsed_s)}, ETA {eta}" + "".join(f" | {r}" for r in running))
+            + (f"{len(failed)} failed, " if failed is not None else "")
+            + f"elapsed {format_duration(elapsed_s)}, ETA {eta}" + "".join(f" | {r}" for r in running))
+
+
+def unit_resources(cfg) -> dict:
+    """The Ray resource request of one study unit (a TrainConfig): ``num_cpus`` = its torch
+    threads, ``num_gpus`` = 1 when it runs on CUDA (``device`` ``cuda`` or ``cuda:N``), else 0."""
+    return {"num_cpus": int(cfg.threads), "num_gpus": 1 if str(cfg.device).split(":")[0] == "cuda" else 0}
+
+
+def _run_units_ray(todo: list, session, out: Path, log) -> None:
+    """Train and predict ``todo`` units as Ray tasks (``study --ray``): one task per unit
+    (:func:`_train_unit_logged`, its output in ``logs/<unit>.log`` on the shared folder)
+    reserving :func:`unit_resources`; a worker that dies is retried by Ray, lightlab's own
+    errors are not. Status lines as :func:`_run_units_parallel`'s, plus the failed count; a
+    failed unit is printed at once with its node and error, and the study stops (LightlabError)
+    once the others finished. Every path a task gets is absolute (workers have their own cwd)."""
+    run_calls, Call = ray_calls()
+    out = out.resolve()
+    log_dir = out / "logs"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    calls = []
+    for name, cfg, udir, res_dir, level_splits in todo:
+        cfg = replace(cfg, dataset=str(Path(cfg.dataset).resolve()))
+        item = (name, cfg, str(Path(udir).resolve()), str(Path(res_dir).resolve()), level_splits,
+                str(log_dir / f"{name}.log"))
+        calls.append(Call(name, _train_unit_logged, (item,), unit_resources(cfg),
+                          needs=[str(out / "units"), cfg.dataset]))
+    log(f"training {len(todo)} units as Ray tasks ({_resources_text(calls[0].resources)} each); each unit's "
+        f"output: {log_dir}/<unit>.log")
+    t0 = time.perf_counter()
+    finished: dict[str, float] = {}
+    family = {item[0]: item[1].family for item in todo}
+    last = {"t": time.perf_counter(), "line": ""}
+
+    def on_result(call, seconds: float) -> None:
+        finished[call.name] = seconds
+        log(f"[{call.name}] done in {format_duration(seconds)}")
+        last["t"] = 0.0  # a status line after every finished unit
+
+    def status(st) -> None:
+        if time.perf_counter() - last["t"] < STATUS_S:
+            return
+        last["t"] = time.perf_counter()
+        log(_status_line(todo, finished, family, log_dir, st.parallel, time.perf_counter() - t0,
+                         started=set(st.running), failed=set(st.failed)))
+
+    run_calls(session, out, calls, on_result=on_result, status=status, message=log, what="study units")
+
+
+def _resources_text(res: dict) -> str:
+    return f"{res['num_cpus']} CPU" + (f", {res['num_gpus']} GPU" if res.get("num_gpus") else "")
 
 
 def _train_unit_logged(item) -> float:
