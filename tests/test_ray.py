@@ -21,7 +21,7 @@ import lightlab
 
 ray = pytest.importorskip("ray", reason="render --ray needs the optional extra lightlab[ray]")
 
-from lightlab.pipeline.ray_exec import probe_problems  # noqa: E402
+from lightlab.pipeline.ray_exec import new_views, probe_problems  # noqa: E402
 from lightlab.pipeline.run import render_recipe  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,3 +165,27 @@ def test_probe_names_each_node_that_does_not_share_the_folder(tmp_path):
     assert len(problems) == 2
     assert "10.0.0.7 (n7) cannot read" in problems[0]
     assert "10.0.0.9 (n9) wrote its answer where this machine does not see it" in problems[1]
+
+
+def test_progress_counts_views_from_their_markers(tmp_path):
+    """The driver advances the images as each view of a unit in flight leaves its marker; a
+    count never goes back (the markers go when the unit is done) and never passes n_views."""
+    from lightlab import types as T
+
+    a, b = T.UnitKey("test", 0, 3), T.UnitKey("test", 1, 2)
+    views = tmp_path / ".lightlab" / "views"
+    seen: dict = {}
+    assert new_views(tmp_path, [a, b], seen) == 0
+    (views / "test_000000").mkdir(parents=True)
+    (views / "test_000000" / "000000.json").write_text("{}")
+    (views / "test_000000" / "000001.json").write_text("{}")
+    assert new_views(tmp_path, [a, b], seen) == 2 and seen == {"test/000000": 2}
+    assert new_views(tmp_path, [a, b], seen) == 0
+    (views / "test_000000" / "000002.json").write_text("{}")
+    (views / "test_000001").mkdir()
+    for i in range(4):  # more markers than views (cannot happen; still capped)
+        (views / "test_000001" / f"{i:06d}.json").write_text("{}")
+    assert new_views(tmp_path, [a, b], seen) == 1 + 2
+    import shutil
+    shutil.rmtree(views / "test_000000")  # unit a finished: its markers are gone
+    assert new_views(tmp_path, [a], seen) == 0 and seen["test/000000"] == 3

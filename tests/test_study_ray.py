@@ -134,3 +134,22 @@ def test_study_on_a_local_ray_instance_is_byte_identical_to_a_plain_run(toy, tmp
     assert "lightlab: rgbdnones0 failed on node " in text and "training split not found" in text
     assert "4 of 4 study units failed on Ray" in text and "expected: train_L9" in text
     assert "failed on Ray, e.g. rgbdnones0 on node" in text or "failed on Ray, e.g. rgbd" in text
+
+
+def test_ray_option_values_mean_what_the_cli_and_the_api_say():
+    from lightlab.errors import LightlabError
+    from lightlab.pipeline.cluster import ray_address
+
+    assert ray_address(None) == (False, None) and ray_address(False) == (False, None)
+    assert ray_address(True) == (True, None) and ray_address("local") == (True, None)  # a local instance
+    assert ray_address("10.0.0.1:6379") == (True, "10.0.0.1:6379") and ray_address("auto") == (True, "auto")
+    with pytest.raises(LightlabError, match="HOST:PORT"):
+        ray_address(6379)
+
+
+def test_api_render_refuses_workers_with_ray(tmp_path):
+    import lightlab
+    from lightlab.errors import LightlabError
+
+    with pytest.raises(LightlabError, match="workers and ray exclude each other"):
+        lightlab.render(ROOT / "recipes" / "quickstart.yaml", tmp_path / "qs", workers=2, ray=True)

@@ -381,6 +381,20 @@ def run_calls(session: RaySession, root: Path, calls: list[Call], *, on_result: 
         raise failures_error(failed, len(calls), root, what)
 
 
+def new_views(root: Path, units: list[T.UnitKey], seen: dict[str, int]) -> int:
+    """Views of ``units`` (in flight) finished since the last call: each finished view leaves a
+    marker in its unit's ``.lightlab/views/`` folder (also those a killed worker finished, which
+    its retry keeps). ``seen`` (unit id -> views counted) is updated; a count never goes back."""
+    new = 0
+    for unit in units:
+        folder = views_state_dir(root, unit)
+        n = min(unit.n_views, sum(1 for _ in folder.glob("*.json"))) if folder.is_dir() else 0
+        if n > seen.get(unit.unit_id, 0):
+            new += n - seen.get(unit.unit_id, 0)
+            seen[unit.unit_id] = n
+    return new
+
+
 @dataclass
 class RayExecutor:
     """Renders scene units as Ray tasks (see the module docstring); a
@@ -419,17 +433,11 @@ class RayExecutor:
         last_count = [0.0]
 
         def count_views(in_flight: list[Job]) -> None:
-            # images advance as views finish: each view of a unit in flight leaves a marker
-            if time.monotonic() - last_count[0] < VIEWS_POLL_S:
-                return
-            last_count[0] = time.monotonic()
-            for job in in_flight:
-                unit = job.key
-                folder = views_state_dir(root, unit)
-                n = min(unit.n_views, sum(1 for _ in folder.glob("*.json"))) if folder.is_dir() else 0
-                if n > seen.get(unit.unit_id, 0):
-                    reporter.advance((n - seen.get(unit.unit_id, 0)) * images_per_view)
-                    seen[unit.unit_id] = n
+            if time.monotonic() - last_count[0] >= VIEWS_POLL_S:
+                last_count[0] = time.monotonic()
+                n = new_views(root, [j.key for j in in_flight], seen)
+                if n:
+                    reporter.advance(n * images_per_view)
 
         def on_result(job: Job, res) -> None:
             unit = job.key
