@@ -9,6 +9,9 @@ family scored together, statistics from a crossed seed x scene bootstrap
 RGB selector's top-1 on ground-truth crops) -> cost table measured in this run ->
 ``study.json`` (no timings: a resumed study rewrites it byte for byte), ``study_timing.json``,
 ``study_report.md``, ``study_curves.png``.
+
+Units run in this process, in ``training.workers`` processes, or (``--ray``) as Ray tasks on a
+local instance or a cluster (:func:`_run_units_ray`, :mod:`lightlab.pipeline.ray_exec`).
 """
 
 from __future__ import annotations
@@ -84,8 +87,10 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     then runs each scene as a Ray task reserving ``ray_cpus`` CPUs, and each unit (train,
     refine and predict of one (variant, seed)) is a task reserving :func:`unit_resources`
     (its torch threads; a GPU when it runs on CUDA). ``out_dir`` must be a folder every node
-    sees at the same path (probed first). ``study.json`` and the results CSVs are byte for byte
-    a local run's; ``training.workers`` is not used (Ray schedules the units)."""
+    sees at the same path (probed first). ``study.json`` is byte for byte a local run's, and so
+    are the results CSVs but for BOP's measured ``time`` column (s per image, different in any
+    two runs); ``training.workers`` is not used (Ray schedules the units). The selector
+    diagnostics, evaluation and statistics run on this machine, from the units' files."""
     use_ray, address = ray_address(ray)
     session = ray_session(address) if use_ray and not score_only else None
     try:

@@ -270,11 +270,12 @@ class Failure:
         return f"on node {node.get('ip')} ({node.get('host')})"
 
 
-def run_jobs(root: Path, jobs: list[Job], slots: int, *, on_result: Callable[[Job, Any], None],
+def run_jobs(root: Path, jobs: list[Job], slots: Callable[[], int], *, on_result: Callable[[Job, Any], None],
              status: Callable[[int, list[Job], list[Failure]], None], message: Callable[[str], None],
              on_poll: Callable[[list[Job]], None] | None = None,
              not_done: Callable[[Any], bool] = lambda value: False) -> list[Failure]:
-    """Run ``jobs`` with at most ``slots`` in flight. ``on_result(job, value)`` for each
+    """Run ``jobs`` with at most ``slots()`` in flight (asked again at every poll, so a cluster
+    that grows gets more). ``on_result(job, value)`` for each
     finished task (counted done unless ``not_done(value)``: a unit another run holds);
     ``status(done, jobs in flight, failures)`` whenever the counts may have changed (and every
     :data:`POLL_S`, at most); ``message(text)`` names each failed unit with its node and error
@@ -284,7 +285,8 @@ def run_jobs(root: Path, jobs: list[Job], slots: int, *, on_result: Callable[[Jo
     failed: list[Failure] = []
     done = 0
     while queue or in_flight:
-        while queue and len(in_flight) < slots:
+        limit = slots()
+        while queue and len(in_flight) < limit:
             job = queue.pop()
             in_flight[job.submit()] = job
         status(done, list(in_flight.values()), failed)
@@ -361,8 +363,12 @@ def run_calls(session: RaySession, root: Path, calls: list[Call], *, on_result: 
     root = Path(root).resolve()
     if not calls:
         return
+    asked: set = set()
     for c in calls:
-        session.require(c.resources, f"study unit {c.name}")
+        key = tuple(sorted(c.resources.items()))
+        if key not in asked:  # one check per distinct request (each asks Ray for its nodes)
+            asked.add(key)
+            session.require(c.resources, f"unit {c.name}")
         running_record(root, c.name).unlink(missing_ok=True)  # left by a killed driver's run
     jobs = [Job(c.name, (lambda c=c: _CALL.options(**c.resources).remote(c.fn, c.args, str(root), c.name,
                                                                          [str(p) for p in c.needs])), key=c)
@@ -375,7 +381,7 @@ def run_calls(session: RaySession, root: Path, calls: list[Call], *, on_result: 
         status(CallStatus(done, started, tuple(j.name for j in in_flight if j.name not in started),
                           tuple(f.job.name for f in failed), parallel))
 
-    failed = run_jobs(root, jobs, session.slots(cpus), on_result=lambda j, v: on_result(j.key, v),
+    failed = run_jobs(root, jobs, lambda: session.slots(cpus), on_result=lambda j, v: on_result(j.key, v),
                       status=report, message=message)
     if failed:
         raise failures_error(failed, len(calls), root, what)
@@ -451,7 +457,7 @@ class RayExecutor:
 
         jobs = [Job(_scene_name(u), (lambda u=u: _UNIT.options(num_cpus=self.cpus_per_unit).remote(
             plan_ref, u, str(root), variant, self.cpus_per_unit, wait)), key=u, label=u.unit_id) for u in units]
-        failed = run_jobs(root, jobs, self.session.slots(self.cpus_per_unit), on_result=on_result,
+        failed = run_jobs(root, jobs, lambda: self.session.slots(self.cpus_per_unit), on_result=on_result,
                           status=lambda d, fl, f: reporter.set_units(d, len(fl), len(f)), message=reporter.message,
                           on_poll=count_views, not_done=lambda res: res is None)
         if failed:
