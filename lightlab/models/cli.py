@@ -6,6 +6,7 @@ import argparse
 import time
 
 from lightlab.errors import LightlabError
+from lightlab.pipeline.cluster import add_ray_arguments  # no Ray import: that happens only for a --ray run
 
 
 def register(subparsers) -> None:
@@ -63,6 +64,9 @@ def register(subparsers) -> None:
     p.add_argument("--stress-dataset", metavar="NAME=DIR", action="append", default=[],
                    help="a rendered copy of the dataset of the recipe's stress condition NAME, instead of "
                         "OUT/stress/NAME (repeatable)")
+    add_ray_arguments(p, "each scene of the study's dataset render and each study unit (train, refine and predict "
+                         "of one variant and seed, reserving its training.threads CPUs)",
+                      "CPUs each scene task of the dataset render reserves, = its render threads")
     p.set_defaults(func=cmd_study)
 
 
@@ -113,6 +117,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                                 expected="NAME=DIR, NAME a stress condition of the study recipe", found=item)
         stress_dirs[name] = path
     res = run_study(args.recipe, args.out, log=_log, allow_external_paths=args.allow_external_paths,
-                    score_only=args.score_only, dataset_dir=args.dataset, stress_dataset_dirs=stress_dirs)
+                    score_only=args.score_only, dataset_dir=args.dataset, stress_dataset_dirs=stress_dirs,
+                    ray=args.ray, ray_cpus=args.ray_cpus)
     _log(f"report: {args.out}/study_report.md ({res['timing']['wall_s']:.0f} s)")
     return 0
