@@ -152,7 +152,7 @@ def _check_study(args) -> int:
     """``check`` of a study YAML: the study schema, then its dataset recipe's plan."""
     from pathlib import Path
 
-    from lightlab.models.study import load_study
+    from lightlab.models.study import load_study, stress_render_overrides
     from lightlab.plan.build import plan_from_file
 
     spec = load_study(args.recipe)
@@ -169,8 +169,6 @@ def _check_study(args) -> int:
         line += f"; dataset folder {spec.dataset.dir}"
     print(line)
     for cond in spec.stress:  # each stress condition's overrides must make a valid plan too
-        from lightlab.models.study import stress_render_overrides
-
         recipe = Path(args.recipe).parent / spec.dataset.recipe
         overrides = stress_render_overrides(recipe, spec.dataset.overrides, cond.overrides)
         plan = plan_from_file(recipe, dict(overrides, **_overrides(args)), args.allow_external_paths)

@@ -121,7 +121,7 @@ def test_study_on_a_local_ray_instance_is_byte_identical_to_a_plain_run(toy, tmp
     mtime = (via_ray / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns
     (via_ray / "study.json").unlink()
     assert main(["study", str(study), "--out", str(via_ray), "--allow-external-paths", "--ray"]) == 0
-    assert "[rgbdnones0] trained (resumed)" in capsys.readouterr().out
+    assert "[rgbdnones0] trained and predicted (resumed)" in capsys.readouterr().out
     assert (via_ray / "units" / "rgbdnones0" / "model.pt").stat().st_mtime_ns == mtime
     assert (via_ray / "study.json").read_bytes() == (plain / "study.json").read_bytes()
 

@@ -33,6 +33,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt  # the Agg backend is chosen by lightlab.eval.report
 import numpy as np
 import torch
+import yaml
 
 from lightlab.bop.reader import BopDataset
 from lightlab.errors import LightlabError
@@ -402,8 +403,6 @@ def stress_render_overrides(recipe: Path, dataset_overrides: dict | None, condit
     that is not a test split cut to one scene of one image -- only the test splits are
     predicted, and a scene's plan depends on (recipe seed, split, scene id) only, so the test
     poses stay the main dataset's (checked after the render)."""
-    import yaml
-
     try:
         splits = (yaml.safe_load(Path(recipe).read_text()) or {}).get("splits") or {}
     except (OSError, yaml.YAMLError):
