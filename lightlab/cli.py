@@ -16,6 +16,7 @@ import warnings
 from lightlab import __version__
 from lightlab.errors import USER_ERROR_EXIT_CODE, LightlabError
 # no Ray import here: only a --ray run loads Ray (lightlab.pipeline.cluster)
+from lightlab.io.argtypes import positive_int
 from lightlab.pipeline.cluster import add_ray_arguments, ray_address, ray_executor
 
 # file-system failures the user can fix; they exit 2 with the file named, not a traceback
@@ -25,17 +26,6 @@ _USER_FIXABLE_ERRNOS = {
     errno.ENOTDIR: "a folder where a folder is expected", errno.EISDIR: "a file where a file is expected",
     errno.EEXIST: "a path that is not already a file", errno.ENAMETOOLONG: "a shorter path",
 }
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {value}")
-    return value
 
 
 # sub-commands contributed by the stage packages: module with register(subparsers)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 
 from lightlab.errors import LightlabError
+from lightlab.io.argtypes import positive_int
 
 RAY_LOCAL = "local"  # `--ray` without an address: a Ray instance of this machine, for this run
 
@@ -26,16 +27,6 @@ def ray_address(ray: bool | str | None) -> tuple[bool, str | None]:
     return True, ray
 
 
-def _cpus(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, found {value}")
-    return value
-
-
 def add_ray_arguments(p: argparse.ArgumentParser, what: str, cpus_help: str) -> None:
     """``--ray [ADDRESS]`` and ``--ray-cpus N``, one wording for ``render`` and ``study``;
     ``what``: what becomes a Ray task (e.g. "each scene")."""
@@ -45,7 +36,7 @@ def add_ray_arguments(p: argparse.ArgumentParser, what: str, cpus_help: str) -> 
                         "cluster. --out must be a folder every node sees at the same path (checked first). "
                         "Byte-identical to a local run; rerun the same command to resume. Put it after the recipe "
                         "(an ADDRESS may follow it)")
-    p.add_argument("--ray-cpus", type=_cpus, default=2, metavar="N", help=cpus_help + " (default 2)")
+    p.add_argument("--ray-cpus", type=positive_int, default=2, metavar="N", help=cpus_help + " (default 2)")
 
 
 def _ray_exec():
