@@ -143,12 +143,21 @@ def test_distractors_and_instance_counts(tmp_path):
 
 
 def test_shipped_recipes_plan(recipes_dir):
-    """Every shipped render recipe validates and plans (not only the demo one)."""
+    """Every shipped render recipe validates and plans (not only the demo one); every shipped
+    study file (it has ``variants``) validates against the study schema."""
+    import yaml
+
+    from lightlab.models.study_spec import load_study
+
+    n_study = 0
     for path in sorted(recipes_dir.glob("*.yaml")):
-        if path.name in ("study.yaml", "study_quick.yaml"):
-            continue  # study files have their own schema (lightlab study)
+        if "variants" in (yaml.safe_load(path.read_text()) or {}):
+            load_study(path)  # study files have their own schema (lightlab study)
+            n_study += 1
+            continue
         plan = plan_from_file(path)
         assert plan.scenes, path
+    assert n_study >= 4  # study, study_quick and the post-hoc ICP analyses
 
 
 def test_a_huge_plan_plans_only_a_sample_up_front(tmp_path, monkeypatch):
