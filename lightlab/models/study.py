@@ -144,13 +144,8 @@ def _run_study(study_path, out_dir, log, allow_external_paths: bool, score_only:
             t0 = time.perf_counter()
             # the render is resumable on its own, shows progress, and uses every core
             dataset_recipe = _study_file(study_path, "dataset.recipe", spec.dataset.recipe, allow_external_paths)
-            if session is None:
-                render_recipe(str(dataset_recipe), str(ds_dir), spec.dataset.overrides or None, allow_external_paths,
-                              workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
-            else:  # each scene a Ray task, on the same connection as the units
-                ex = ray_executor(session.address, ray_cpus, session=session)
-                render_recipe(str(dataset_recipe), str(ds_dir), spec.dataset.overrides or None, allow_external_paths,
-                              progress=True, executor=ex, check_root=ex.check_root)
+            _render_dataset(dataset_recipe, ds_dir, spec.dataset.overrides or None, allow_external_paths, session,
+                            ray_cpus)
             atomic_write_json(marker, {"recipe": spec.dataset.recipe, "render_s": time.perf_counter() - t0}, pretty=True)
         else:
             log(f"reusing rendered dataset {ds_dir}")
@@ -251,36 +246,14 @@ def _run_study(study_path, out_dir, log, allow_external_paths: bool, score_only:
                                                                 recompute=not score_only, frames_cache=test_frames)
     log("training and prediction done")
 
-    # 3. the evaluator's report per (family, seed), baseline = that family's 'none' of the seed
-    #    (robustness.csv / report.md with scene-bootstrap CIs of one seed, kept as evidence)
+    # 3-4. the evaluator's folders per (family, seed) and the study's statistics
+    #      (:func:`_score_condition`); then the pre-registered comparisons and their power
     pm = spec.eval.primary_metric
     metric_names = [pm] + [m for m in spec.eval.secondary_metrics if m != pm]
-    families = sorted({v.family for v in spec.variants})
-    evals = {}
-    for fam in families:
-        for seed in spec.seeds:
-            names = [method_name(v.family, v.attention, seed) for v in spec.variants if v.family == fam]
-            files = [f for n in names for f in units[n]["files"]]
-            edir = out / "eval" / f"{fam}-s{seed}"
-            evals[(fam, seed)] = evaluate(str(ds_dir), files, str(edir), baseline=method_name(fam, "none", seed),
-                                          n_boot=spec.eval.n_boot, boot_seed=spec.eval.boot_seed)
+    evals, fam_stats, detection = _score_condition(spec, ds_dir, {n: u["files"] for n, u in units.items()},
+                                                   out / "eval", metric_names, ref_level, drops_to)
     some = next(iter(evals.values()))  # metric names were checked when the study file loaded
     level_ids = [r["level"] for r in some["levels"]]
-
-    # 4. the study's statistics: all seeds of a family scored together; crossed (seed x scene)
-    #    bootstrap; level-corrected intervals; the pre-registered comparisons and their power
-    level_splits = [(r["level"], r["split"]) for r in some["levels"]]
-    fam_stats, detection = {}, {}
-    for fam in families:
-        atts = [v.attention for v in spec.variants if v.family == fam]
-        methods = {att: [method_name(fam, att, s) for s in spec.seeds] for att in atts}
-        files = [f for names in methods.values() for n in names for f in units[n]["files"]]
-        by_method = parse_results(ds, files, None, [sp for _, sp in level_splits])
-        scores = score_methods(ds, by_method, [sp for _, sp in level_splits])
-        fam_stats[fam] = family_statistics(scores, methods, level_splits, ref_level, drops_to, metric_names,
-                                           spec.eval.n_boot, spec.eval.boot_seed, spec.eval.preregistered.alpha)
-        for att, names in methods.items():
-            detection[f"{fam}-{att}"] = detection_summary(scores, by_method, names, level_splits)
     pre = spec.eval.preregistered
     prereg = preregistered(fam_stats, pm, ref_level, drops_to, pre.alpha, pre.power, pre.mde_target_points / 100.0)
     selector = {f"{v.family}-{v.attention}": _selector_summary([units[method_name(v.family, v.attention, s)]
@@ -293,22 +266,8 @@ def _run_study(study_path, out_dir, log, allow_external_paths: bool, score_only:
     stress = {}
     for c in spec.stress:
         c_dir = stress_ds[c.name]
-        c_ds = BopDataset(c_dir)
-        c_evals, c_stats = {}, {}
-        for fam in families:
-            for seed in spec.seeds:
-                names = [method_name(v.family, v.attention, seed) for v in spec.variants if v.family == fam]
-                c_evals[(fam, seed)] = evaluate(str(c_dir), [f for n in names for f in stress_files[c.name][n]],
-                                                str(out / f"eval-{c.name}" / f"{fam}-s{seed}"),
-                                                baseline=method_name(fam, "none", seed), n_boot=spec.eval.n_boot,
-                                                boot_seed=spec.eval.boot_seed)
-            methods = {v.attention: [method_name(fam, v.attention, s) for s in spec.seeds]
-                       for v in spec.variants if v.family == fam}
-            files = [f for names in methods.values() for n in names for f in stress_files[c.name][n]]
-            by_method = parse_results(c_ds, files, None, [sp for _, sp in level_splits])
-            c_scores = score_methods(c_ds, by_method, [sp for _, sp in level_splits])
-            c_stats[fam] = family_statistics(c_scores, methods, level_splits, ref_level, drops_to, metric_names,
-                                             spec.eval.n_boot, spec.eval.boot_seed, spec.eval.preregistered.alpha)
+        c_evals, c_stats, _ = _score_condition(spec, c_dir, stress_files[c.name], out / f"eval-{c.name}",
+                                               metric_names, ref_level, drops_to)
         c_agg, c_secondary = _aggregate(spec, c_stats, c_evals, metric_names, level_ids)
         stress[c.name] = {"overrides": c.overrides, "description": c.description, "dataset": _relative(c_dir, out),
                           "levels": next(iter(c_evals.values()))["levels"], "aggregate": c_agg,
@@ -359,6 +318,19 @@ def _run_study(study_path, out_dir, log, allow_external_paths: bool, score_only:
     return {**result, "timing": timing}
 
 
+def _render_dataset(recipe: Path, ds_dir: Path, overrides: dict | None, allow_external_paths: bool, session,
+                    ray_cpus: int) -> None:
+    """Render (or resume) a study dataset with progress: on this machine's cores, or with each
+    scene a Ray task on the study's Ray connection."""
+    if session is None:
+        render_recipe(str(recipe), str(ds_dir), overrides, allow_external_paths,
+                      workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
+    else:
+        ex = ray_executor(session.address, ray_cpus, session=session)
+        render_recipe(str(recipe), str(ds_dir), overrides, allow_external_paths, progress=True, executor=ex,
+                      check_root=ex.check_root)
+
+
 def _stress_dataset(spec, cond, study_path: Path, out: Path, main_dir: Path, allow_external_paths: bool,
                     score_only: bool, given_dir, log, session=None, ray_cpus: int = 2) -> Path:
     """The rendered dataset of one stress condition: ``given_dir``, or ``OUT/stress/<name>``
@@ -383,13 +355,7 @@ def _stress_dataset(spec, cond, study_path: Path, out: Path, main_dir: Path, all
             t0 = time.perf_counter()
             recipe = _study_file(study_path, "dataset.recipe", spec.dataset.recipe, allow_external_paths)
             overrides = stress_render_overrides(recipe, spec.dataset.overrides, cond.overrides)
-            if session is None:
-                render_recipe(str(recipe), str(ds_dir), overrides, allow_external_paths,
-                              workers=max(1, min(2, os.cpu_count() or 1)), progress=True)
-            else:  # each scene a Ray task, as the main dataset's
-                ex = ray_executor(session.address, ray_cpus, session=session)
-                render_recipe(str(recipe), str(ds_dir), overrides, allow_external_paths, progress=True, executor=ex,
-                              check_root=ex.check_root)
+            _render_dataset(recipe, ds_dir, overrides, allow_external_paths, session, ray_cpus)
             atomic_write_json(marker, {"recipe": spec.dataset.recipe, "overrides": cond.overrides,
                                        "render_s": time.perf_counter() - t0}, pretty=True)
         else:
@@ -515,6 +481,39 @@ def _scored_unit(name: str, udir: Path, res_dir: Path, level_splits) -> tuple[di
                             expected="done.json and every level's results CSV with its .gates.json",
                             found=f"{len(missing)} missing, e.g. {missing[0]}")
     return read_json(udir / "done.json"), [str(p) for p in need[1::2]]
+
+
+def _score_condition(spec, ds_dir: Path, files_of: dict[str, list[str]], eval_root: Path, metric_names: list[str],
+                     ref_level: str, drops_to: list[str]) -> tuple[dict, dict, dict]:
+    """Score one camera condition (the main dataset or a stress one; ``files_of``: unit -> its
+    results CSVs there). (3) the evaluator's folder per (family, seed) under ``eval_root``,
+    baseline = that family's 'none' of the seed (robustness.csv / report.md with scene-bootstrap
+    CIs of one seed, kept as evidence); (4) all seeds of a family scored together: crossed
+    (seed x scene) bootstrap, level-corrected intervals, drops; and the detection diagnostic.
+    Returns (evaluator results by (family, seed), statistics by family, detection by variant)."""
+    families = sorted({v.family for v in spec.variants})
+    evals = {}
+    for fam in families:
+        for seed in spec.seeds:
+            names = [method_name(v.family, v.attention, seed) for v in spec.variants if v.family == fam]
+            evals[(fam, seed)] = evaluate(str(ds_dir), [f for n in names for f in files_of[n]],
+                                          str(eval_root / f"{fam}-s{seed}"), baseline=method_name(fam, "none", seed),
+                                          n_boot=spec.eval.n_boot, boot_seed=spec.eval.boot_seed)
+    level_splits = [(r["level"], r["split"]) for r in next(iter(evals.values()))["levels"]]
+    splits = [sp for _, sp in level_splits]
+    ds = BopDataset(ds_dir)
+    fam_stats, detection = {}, {}
+    for fam in families:
+        methods = {v.attention: [method_name(fam, v.attention, s) for s in spec.seeds]
+                   for v in spec.variants if v.family == fam}
+        files = [f for names in methods.values() for n in names for f in files_of[n]]
+        by_method = parse_results(ds, files, None, splits)
+        scores = score_methods(ds, by_method, splits)
+        fam_stats[fam] = family_statistics(scores, methods, level_splits, ref_level, drops_to, metric_names,
+                                           spec.eval.n_boot, spec.eval.boot_seed, spec.eval.preregistered.alpha)
+        for att, names in methods.items():
+            detection[f"{fam}-{att}"] = detection_summary(scores, by_method, names, level_splits)
+    return evals, fam_stats, detection
 
 
 def _aggregate(spec, fam_stats: dict, evals: dict, metric_names: list[str], level_ids: list[str]) -> tuple[dict, dict]:
