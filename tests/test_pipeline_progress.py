@@ -17,7 +17,9 @@ def test_plain_lines_and_heartbeat(monkeypatch, capsys):
         rep.advance(5)
     err = capsys.readouterr().err.splitlines()
     assert err[0] == "tiny: 2 scenes x 5 levels: 10 images"
-    assert err[1].startswith("  5/10 images,") and "ETA" in err[1]
+    # on a loaded CPU the heartbeat thread may speak before the first advance: skip its lines
+    counts = [line for line in err[1:] if not line.startswith("  still working:")]
+    assert counts[0].startswith("  5/10 images,") and "ETA" in counts[0]
     assert any(line.startswith("  still working: 5/10 images") for line in err)
     assert err[-1].startswith("  10/10 images,") and "ETA 0:00" in err[-1]
 
