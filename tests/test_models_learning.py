@@ -51,6 +51,7 @@ def test_rgb_selector_top1_leaves_chance_on_a_handful_of_images(toy, selector):
     r = selector_top1(model, ck, frames, 100)
     assert r["n"] == 8 and r["chance"] == pytest.approx(1 / 8)
     assert r["top1"] >= 0.5, r
+    assert all(0.0 <= r[f"{k}_median_deg"] <= 180.0 for k in ("re_oracle", "re_nearest", "re_chosen", "inplane_err")), r
 
 
 def test_local_max_equals_edgeconv_with_max_before_relu():

@@ -65,3 +65,32 @@ def test_rgb_gt_composition_with_nearest_reference(toy):
             assert np.abs(R - g["R"]).max() < 1e-9
         re = np.degrees(np.arccos(np.clip((np.trace(R @ g["R"].T) - 1) / 2, -1, 1)))
         assert re < 90  # bounded by the viewpoint discretisation
+
+
+def test_gt_crop_rotation_errors_split_the_error_into_its_stages():
+    """A query seen like the reference but turned 30 deg in-plane: the true angle gives back
+    the pose exactly, a predicted angle of 0 costs exactly 30 deg, and choosing a reference
+    seen from 90 deg elsewhere costs the view choice."""
+    from scipy.spatial.transform import Rotation
+
+    from lightlab.models.diagnostics import gt_crop_rotation_errors
+    from lightlab.models.geometry import reference_lookat, rot_z
+
+    K = np.array([[300.0, 0, 128], [0, 300.0, 96], [0, 0, 1]])
+    centre = np.array([1.0, -2.0, 30.0])
+    R_ref = Rotation.from_euler("xyz", [110, 20, -35], degrees=True).as_matrix()
+    c_cam = np.array([20.0, -15.0, 400.0])
+    L = look_at_rotation(c_cam)
+    R_q = L.T @ rot_z(np.radians(30.0)) @ L @ R_ref     # the same view, turned in-plane about the ray
+    t_q = c_cam - R_q @ centre
+    R_other = R_ref @ Rotation.from_euler("z", 90, degrees=True).as_matrix()  # object turned 90 deg
+    refs = [reference_lookat(K, R, c_cam) for R in (R_ref, R_other)]
+    ref = {"R_la": np.array([r[0] for r in refs]), "d_mm": np.array([r[1] for r in refs]),
+           "f_px": np.array([300.0, 300.0])}
+    exact = gt_crop_rotation_errors(K, R_q, t_q, centre, ref, 0, 0, np.radians(30.0), np.radians(30.0))
+    assert exact["re_oracle"] == pytest.approx(0.0, abs=1e-5)
+    assert exact["re_nearest"] == pytest.approx(0.0, abs=1e-5) and exact["inplane_err"] == pytest.approx(0.0, abs=1e-9)
+    off = gt_crop_rotation_errors(K, R_q, t_q, centre, ref, 0, 1, 0.0, np.radians(30.0))
+    assert off["re_oracle"] == pytest.approx(0.0, abs=1e-5)
+    assert off["re_nearest"] == pytest.approx(30.0, abs=1e-6) and off["inplane_err"] == pytest.approx(30.0, abs=1e-9)
+    assert off["re_chosen"] == pytest.approx(90.0, abs=1e-5)

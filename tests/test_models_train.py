@@ -199,8 +199,10 @@ def test_study_end_to_end_and_resume(toy, tmp_path):
     kept = tmp_path / "kept"
     shutil.copytree(out, kept, ignore=shutil.ignore_patterns("*.pt"))
     (kept / "study.json").unlink()
-    run_study(study, kept, log=lambda m: None, allow_external_paths=True, score_only=True)
+    logs = []  # --ray has nothing to schedule when nothing is trained: it says so and scores here
+    run_study(study, kept, log=logs.append, allow_external_paths=True, score_only=True, ray=True)
     assert (kept / "study.json").read_bytes() == before
+    assert any(m.startswith("--ray: nothing to schedule with --score-only") for m in logs)
     shutil.rmtree(kept / "results")
     with pytest.raises(LightlabError, match="missing"):
         run_study(study, kept, log=lambda m: None, allow_external_paths=True, score_only=True)

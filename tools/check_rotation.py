@@ -100,8 +100,11 @@ def main(argv=None) -> int:
         if cfg["family"] == "rgb":
             r["selector"] = selector_top1(model, ckpt, frames, args.max_targets)
         res["eval"][name] = r
-        sel = (f"  selector top-1 {100 * r['selector']['top1']:.1f} % (chance {100 * r['selector']['chance']:.1f} %)"
-               if "selector" in r else "")
+        sel = (f"  selector top-1 {100 * r['selector']['top1']:.1f} % (chance {100 * r['selector']['chance']:.1f} %); "
+               f"GT crops: re {r['selector']['re_oracle_median_deg']:.1f} (GT-nearest ref, true angle) / "
+               f"{r['selector']['re_nearest_median_deg']:.1f} (predicted angle) / "
+               f"{r['selector']['re_chosen_median_deg']:.1f} deg (chosen ref), in-plane error "
+               f"{r['selector']['inplane_err_median_deg']:.1f} deg" if "selector" in r else "")
         print(f"[{name}] n {r['n']}  median re {r['re_median_deg']:.1f} deg  ADD(-S)-0.1d {100 * r['adds_0.1d']:.1f} %  "
               f"re<15 {100 * r['re_acc_15deg']:.1f} %  re<30 {100 * r['re_acc_30deg']:.1f} %  "
               f"median te {r['te_median_mm']:.1f} mm{sel}  ({r['eval_wall_s']:.0f} s)", flush=True)

@@ -8,6 +8,7 @@ ground-truth crops (``evaluation.md`` section 5's stage diagnostic). Used by
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -16,7 +17,7 @@ import torch
 from lightlab.bop.reader import BopDataset
 from lightlab.eval.metrics import ad_mm, is_symmetric, re_deg
 from lightlab.models.data import object_crop, sample_crop
-from lightlab.models.geometry import view_direction
+from lightlab.models.geometry import compose_pose, inplane_angle, look_at_rotation, pixel_ray, view_direction
 from lightlab.models.rgb import estimate_rgb
 from lightlab.models.rgbd_data import estimate_rgbd
 from lightlab.models.train import objects_from_meta
@@ -71,12 +72,36 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def gt_crop_rotation_errors(K: np.ndarray, R_gt: np.ndarray, t_gt_mm: np.ndarray, centre_mm: np.ndarray,
+                            ref: dict, nearest: int, chosen: int, angle_nearest_rad: float,
+                            angle_chosen_rad: float) -> dict:
+    """Where an RGB rotation error comes from, for one ground-truth crop (all in degrees):
+    ``re_oracle`` composes the GT-nearest reference with the true in-plane angle (the
+    reference spacing's floor), ``re_nearest`` with the predicted angle (adds the in-plane
+    head's error), ``re_chosen`` the selector's chosen reference with its predicted angle
+    (adds the view selection's error; the detector's is left out). ``inplane_err`` is the
+    predicted in-plane angle's error at the GT-nearest reference. Poses compose with
+    :func:`compose_pose` at the projected object centre, as the estimator does."""
+    c_cam = R_gt @ centre_mm + t_gt_mm
+    p_px = (K @ c_cam)[:2] / c_cam[2]
+    angle_gt = inplane_angle(look_at_rotation(pixel_ray(K, p_px)) @ R_gt, ref["R_la"][nearest])
+
+    def re_of(r: int, angle: float) -> float:
+        R, _ = compose_pose(K, p_px, 1.0, angle, ref["R_la"][r], ref["d_mm"][r], ref["f_px"][r], centre_mm)
+        return float(re_deg(R, R_gt)[0])
+
+    wrapped = (angle_nearest_rad - angle_gt + np.pi) % (2 * np.pi) - np.pi
+    return {"re_oracle": re_of(nearest, angle_gt), "re_nearest": re_of(nearest, angle_nearest_rad),
+            "re_chosen": re_of(chosen, angle_chosen_rad), "inplane_err": float(np.degrees(abs(wrapped)))}
+
+
 def selector_top1(model, ckpt: dict, frames, max_targets: int) -> dict:
     """RGB: top-1 viewpoint accuracy of the selector on ground-truth crops (the reference with
-    the largest view cosine is the right answer) and the median angle between the chosen and
-    the query view."""
+    the largest view cosine is the right answer), the median angle between the chosen and
+    the query view, and the medians of :func:`gt_crop_rotation_errors` (deg), which split a
+    ground-truth crop's rotation error into reference spacing, in-plane angle and view choice."""
     objects = objects_from_meta(ckpt["objects"])
-    hits, angles = [], []
+    hits, angles, parts = [], [], []
     cache = {}
     with torch.no_grad():
         for f in frames:
@@ -94,10 +119,18 @@ def selector_top1(model, ckpt: dict, frames, max_targets: int) -> dict:
                 qdir = view_direction(g["R"], g["t"])
                 cosv = rec["dirs"] @ qdir
                 r = int(torch.argmax(sel["logit"][0]))
-                hits.append(r == int(np.argmax(cosv)))
+                nearest = int(np.argmax(cosv))
+                hits.append(r == nearest)
                 angles.append(float(np.degrees(np.arccos(np.clip(cosv[r], -1, 1)))))
+                cs = sel["cossin"][0].cpu().numpy()
+                parts.append(gt_crop_rotation_errors(f.K, g["R"], g["t"], obj.centre_mm, rec, nearest, r,
+                                                     math.atan2(cs[nearest, 1], cs[nearest, 0]),
+                                                     math.atan2(cs[r, 1], cs[r, 0])))
             if len(hits) >= max_targets:
                 break
-    return {"n": len(hits), "top1": float(np.mean(hits)) if hits else float("nan"),
-            "chosen_view_angle_median_deg": float(np.median(angles)) if angles else float("nan"),
-            "chance": 1.0 / max(1, len(next(iter(model.refs.values()))["dirs"]))}
+    out = {"n": len(hits), "top1": float(np.mean(hits)) if hits else float("nan"),
+           "chosen_view_angle_median_deg": float(np.median(angles)) if angles else float("nan"),
+           "chance": 1.0 / max(1, len(next(iter(model.refs.values()))["dirs"]))}
+    for k in ("re_oracle", "re_nearest", "re_chosen", "inplane_err"):
+        out[f"{k}_median_deg"] = float(np.median([p[k] for p in parts])) if parts else float("nan")
+    return out

@@ -103,6 +103,9 @@ def run_study(study_path: str | Path, out_dir: str | Path, log=print, allow_exte
     two runs); ``training.workers`` is not used (Ray schedules the units). The selector
     diagnostics, evaluation and statistics run on this machine, from the units' files."""
     use_ray, address = ray_address(ray)
+    if use_ray and score_only:
+        log("--ray: nothing to schedule with --score-only (it trains, predicts and renders nothing); "
+            "scoring on this machine")
     session = ray_session(address) if use_ray and not score_only else None
     try:
         return _run_study(study_path, out_dir, log, allow_external_paths, score_only, dataset_dir, stress_dataset_dirs,
@@ -588,7 +591,16 @@ def _selector_summary(unit_recs: list[dict], level_ids: list[str]) -> dict:
                        "top1_per_seed": [r["top1"] for r in rows],
                        "chosen_view_angle_median_deg": float(np.mean([r["chosen_view_angle_median_deg"] for r in rows])),
                        "chance": rows[0]["chance"], "n_targets": rows[0]["n"]}
+            # rotation-error decomposition on ground-truth crops (absent from selector.json
+            # files written before it existed)
+            for k in GT_CROP_PARTS:
+                if all(k in r for r in rows):
+                    out[lv][k] = float(np.mean([r[k] for r in rows]))
     return out
+
+
+#: medians of diagnostics.gt_crop_rotation_errors kept per selector record, in report order
+GT_CROP_PARTS = ("re_oracle_median_deg", "re_nearest_median_deg", "re_chosen_median_deg", "inplane_err_median_deg")
 
 
 def _num(x) -> float:
@@ -1145,6 +1157,16 @@ def render_report(res: dict, timing: dict | None = None) -> str:
             L.append(f"| {key} | " + " | ".join(
                 (f"{_fmt(per[l]['top1'], False)} %, {per[l]['chosen_view_angle_median_deg']:.0f} deg" if l in per else "n/a")
                 for l in lv) + " |")
+        if any(all(k in per.get(l, {}) for k in GT_CROP_PARTS) for per in res["selector"].values() for l in lv):
+            L += ["", "Median rotation error on ground-truth crops (deg), mean over seeds: the GT-nearest reference "
+                      "with the true in-plane angle (the reference spacing's floor) / with the predicted angle / the "
+                      "chosen reference with its predicted angle; so the rise from the second to the third number is "
+                      "the view selection's share, and the detector's share is the gap to the estimates' error.", "",
+                  "| variant | " + " | ".join(lv) + " |", "|---|" + "---|" * n_lv]
+            for key, per in res["selector"].items():
+                L.append(f"| {key} | " + " | ".join(
+                    (" / ".join(f"{per[l][k]:.0f}" for k in GT_CROP_PARTS[:3])
+                     if all(k in per.get(l, {}) for k in GT_CROP_PARTS) else "n/a") for l in lv) + " |")
     if timing:
         costs = timing["costs"]
         c0 = costs[next(iter(costs))]
