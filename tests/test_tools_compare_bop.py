@@ -103,3 +103,24 @@ def test_shim_registers_dataset(tmp_path):
     assert got["mp"]["model_tpath"] == os.path.join(str(data / "models_eval"), "obj_{obj_id:06d}.ply")
     assert got["other"] == {"orig": "lm"}
     assert got["deltas"] == {"lm": 15, "mini": 15.0}
+
+
+def test_without_make_synthetic_the_three_inputs_are_required(capsys):
+    assert _tool().main(["--dataset", "x"]) == 2
+    err = capsys.readouterr().err
+    assert "--bop-toolkit" in err and "--results" in err and "--make-synthetic" in err
+
+
+def test_make_synthetic_writes_the_readme_comparison_inputs(tmp_path, capsys):
+    """The README's 640 x 480 case: a dataset with depth images and three parseable results files
+    (GT, small and large perturbations, 10 % of the large one dropped)."""
+    from lightlab.bop.reader import BopDataset
+    from lightlab.bop.results import read_results_csv
+
+    assert _tool().main(["--make-synthetic", str(tmp_path)]) == 0
+    assert "compare: python tools/compare_bop_toolkit.py --bop-toolkit DIR" in capsys.readouterr().out
+    ds = BopDataset(tmp_path / "synth")
+    assert ds.read_depth_mm("test_L2", 0, 0).shape == (480, 640)
+    n = {m: len(read_results_csv(tmp_path / "results" / f"{m}_synth-test-L2.csv").scene_id)
+         for m in ("gt", "pertS", "pertL")}
+    assert n["gt"] == n["pertS"] > 0 and 0.75 * n["gt"] < n["pertL"] < n["gt"]  # each estimate dropped with p 0.1

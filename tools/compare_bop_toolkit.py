@@ -3,6 +3,14 @@
 
     python tools/compare_bop_toolkit.py --bop-toolkit DIR --dataset DATASET \
         --results METHOD_NAME-test-L3.csv [...] [--work DIR] [--python PY] [--json OUT]
+    python tools/compare_bop_toolkit.py --make-synthetic OUT     # the README's 640 x 480 case
+
+``--make-synthetic OUT`` writes the README's 640 x 480 comparison data and exits: the synthetic
+dataset of ``tools/bench_eval.py``'s VSD part (``lightlab.testing.eval_data``, seed 1, 4 scenes x
+8 images, a box twice per image, a cylinder with a continuous symmetry and a sphere, depth ray
+cast from GT) in ``OUT/synth`` and three results files from its GT in ``OUT/results`` (GT, GT +
+2 deg / 3 mm, GT + 8 deg / 10 mm with 10 % dropped); then it prints the command that compares
+them. It needs Mitsuba (the depth images), not bop_toolkit.
 
 ``DIR`` is a checkout of bop_toolkit (the folder holding ``bop_toolkit_lib/`` and
 ``scripts/``), installed or not; its Python needs its requirements (vispy, PyOpenGL, imageio,
@@ -380,11 +388,36 @@ def compare_errors(bop: dict, ll: dict, width: float | None) -> dict:
     return res
 
 
+def make_synthetic(out: Path) -> tuple[Path, list[Path]]:
+    """The README's 640 x 480 comparison data (module docstring): returns (dataset root, results
+    files). Deterministic: one generator seeded 1 draws the scenes, then the three files."""
+    from lightlab.bop.reader import BopDataset
+    from lightlab.eval.gt_results import results_from_gt
+    from lightlab.testing.depth_data import write_depth_images
+    from lightlab.testing.eval_data import DEFAULT_LEVELS, write_synthetic_dataset
+
+    rng = np.random.default_rng(1)
+    root = write_synthetic_dataset(out / "synth", rng, levels=DEFAULT_LEVELS[1:2], n_scenes=4, n_images=8,
+                                   objects=("box", "cylinder", "sphere"), duplicate_obj=1, detail=4)
+    write_depth_images(root)
+    ds = BopDataset(root)
+    split = f"test_{DEFAULT_LEVELS[1][0]}"
+    res = out / "results"
+    res.mkdir(parents=True, exist_ok=True)
+    files = [results_from_gt(ds, split, res, "gt", rng),
+             results_from_gt(ds, split, res, "pertS", rng, rot_noise_deg=2.0, trans_noise_mm=3.0),
+             results_from_gt(ds, split, res, "pertL", rng, rot_noise_deg=8.0, trans_noise_mm=10.0, drop_frac=0.1)]
+    return Path(root), [Path(f) for f in files]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--bop-toolkit", required=True, help="bop_toolkit checkout (holds bop_toolkit_lib/, scripts/)")
-    ap.add_argument("--dataset", required=True, help="lightlab BOP dataset folder")
-    ap.add_argument("--results", nargs="+", required=True, help="BOP19 results CSVs, METHOD_NAME-test-Lx.csv")
+    ap.add_argument("--make-synthetic", metavar="OUT", default=None,
+                    help="write the README's 640 x 480 comparison dataset and results files to OUT, print the "
+                         "command that compares them, and exit (no bop_toolkit needed)")
+    ap.add_argument("--bop-toolkit", help="bop_toolkit checkout (holds bop_toolkit_lib/, scripts/)")
+    ap.add_argument("--dataset", help="lightlab BOP dataset folder")
+    ap.add_argument("--results", nargs="+", help="BOP19 results CSVs, METHOD_NAME-test-Lx.csv")
     ap.add_argument("--work", default=None, help="folder for bop_toolkit's inputs and outputs (default: a temp dir)")
     ap.add_argument("--python", default=sys.executable, help="Python that runs bop_toolkit (default: this one)")
     ap.add_argument("--json", default=None, help="write the full comparison here")
@@ -394,6 +427,16 @@ def main(argv=None) -> int:
     ap.add_argument("--timing-only", action="store_true", help="skip the comparison; only the timing repeats")
     a = ap.parse_args(argv)
 
+    if a.make_synthetic:
+        root, files = make_synthetic(Path(a.make_synthetic))
+        print(f"dataset: {root}\nresults: " + " ".join(map(str, files)) +
+              f"\ncompare: python tools/compare_bop_toolkit.py --bop-toolkit DIR --dataset {root} --results " +
+              " ".join(map(str, files)))
+        return 0
+    missing = [flag for flag, v in (("--bop-toolkit", a.bop_toolkit), ("--dataset", a.dataset),
+                                    ("--results", a.results)) if not v]
+    if missing:
+        return _fail("missing " + ", ".join(missing) + " (or give --make-synthetic OUT alone)")
     bop_dir = Path(a.bop_toolkit)
     if not (bop_dir / "scripts" / "eval_bop19_pose.py").is_file() or not (bop_dir / "bop_toolkit_lib").is_dir():
         return _fail(f"not a bop_toolkit checkout: {bop_dir} (expected scripts/eval_bop19_pose.py and "
