@@ -124,3 +124,18 @@ def test_make_synthetic_writes_the_readme_comparison_inputs(tmp_path, capsys):
     n = {m: len(read_results_csv(tmp_path / "results" / f"{m}_synth-test-L2.csv").scene_id)
          for m in ("gt", "pertS", "pertL")}
     assert n["gt"] == n["pertS"] > 0 and 0.75 * n["gt"] < n["pertL"] < n["gt"]  # each estimate dropped with p 0.1
+
+
+def test_files_condition_of_a_dataset_with_several():
+    """A dataset rendered with auto and fixed exposure (the quickstart's): the files' split
+    folders give the condition; files of two conditions, or of none, are refused by name."""
+    import pytest
+
+    t = _tool()
+    auto = [Path("gt_quickstart-test-L3auto.csv"), Path("p_quickstart-test-L1auto.csv")]
+    assert t.files_condition(["auto", "fixed"], auto) == "auto"
+    assert t.files_condition([], [Path("gt_lightlab-test-L3.csv")]) is None
+    with pytest.raises(ValueError, match="p_quickstart-test-L1fixed.csv"):
+        t.files_condition(["auto", "fixed"], auto[:1] + [Path("p_quickstart-test-L1fixed.csv")])
+    with pytest.raises(ValueError, match="one of the dataset's camera conditions"):
+        t.files_condition(["auto", "fixed"], [Path("gt_quickstart-test-L3.csv")])

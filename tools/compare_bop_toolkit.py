@@ -252,16 +252,38 @@ def time_bop_vsd(bop_dir: Path, env: dict, py_link: Path, name: str, files: list
     return sum(x for _, x in times), sum(n for n, _ in times), wall
 
 
+def files_condition(conditions: list[str], files: list[Path]) -> str | None:
+    """The camera condition the results files are of (their split folders, e.g. ``test_L3auto``
+    -> ``auto``) in a dataset rendered with several (``conditions``); None for a dataset of one.
+    A ValueError names the files when they mix conditions or name none of them."""
+    from lightlab.eval.api import split_condition
+
+    if not conditions:
+        return None
+    found = {split_condition(_parse_name(f)[2].partition("_")[2], conditions)[1] for f in files}
+    if len(found) != 1 or None in found:
+        raise ValueError("the results files must all be of one of the dataset's camera conditions "
+                         f"({', '.join(conditions)}; split folders test_<level><condition>), found "
+                         + ", ".join(f"{f.name}" for f in files))
+    return found.pop()
+
+
+def _levels(ds, files: list[Path]) -> list[dict]:
+    from lightlab.eval.api import dataset_conditions, level_table
+
+    return level_table(ds, files_condition(dataset_conditions(ds), files))[0]
+
+
 def time_lightlab_vsd(dataset_dir: Path, files: list[Path]) -> tuple[float, int]:
     """lightlab's VSD alone (a fresh scorer: set-up, ray casts, e_vsd) on the candidate pairs of
     ``files``: (seconds, pairs)."""
     from lightlab.bop.reader import BopDataset
     from lightlab.eval import vsd as V
-    from lightlab.eval.api import MAX_SYM_DISC_STEP, level_table, parse_results
+    from lightlab.eval.api import MAX_SYM_DISC_STEP, parse_results
     from lightlab.eval.matching import ModelData, candidate_pairs, split_units
 
     ds = BopDataset(dataset_dir)
-    levels, _ = level_table(ds)
+    levels = _levels(ds, files)
     by_method = parse_results(ds, [str(f) for f in files], None, [r["split"] for r in levels])
     minfo = ds.models_info("eval")
     diam = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP).diameter_mm for o, info in minfo.items()}
@@ -309,11 +331,11 @@ def run_lightlab(dataset_dir: Path, files: list[Path]) -> dict:
     from lightlab.bop.reader import BopDataset
     from lightlab.eval import matching as MT
     from lightlab.eval import vsd as V
-    from lightlab.eval.api import MAX_SYM_DISC_STEP, level_table, parse_results, unit_values
+    from lightlab.eval.api import MAX_SYM_DISC_STEP, parse_results, unit_values
     from lightlab.eval.matching import ModelData, candidate_pairs, evaluate_split, split_units
 
     ds = BopDataset(dataset_dir)
-    levels, _ = level_table(ds)
+    levels = _levels(ds, files)
     by_method = parse_results(ds, [str(f) for f in files], None, [r["split"] for r in levels])
     minfo = ds.models_info("eval")
     models = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP) for o, info in minfo.items()}
@@ -459,6 +481,12 @@ def main(argv=None) -> int:
     if len(names) != 1:
         return _fail(f"results files name several datasets: {sorted(names)}")
     name = names.pop()
+    from lightlab.bop.reader import BopDataset
+    from lightlab.eval.api import dataset_conditions
+    try:
+        files_condition(dataset_conditions(BopDataset(dataset_dir)), files)
+    except ValueError as exc:
+        return _fail(str(exc))
 
     work = Path(a.work) if a.work else Path(tempfile.mkdtemp(prefix="lightlab_bop_"))
     print(f"bop_toolkit: {bop_dir.resolve()}\ndataset: {dataset_dir.resolve()} (as {name!r})\nwork: {work}")
