@@ -103,14 +103,21 @@ class _Rows(SimpleNamespace):
         return len(self.score)
 
 
-def test_match_vsd_is_per_tau():
-    # One target with two instances and two estimates; the better match flips at tau index 1.
+def _two_instances_two_estimates(table: dict):
+    """One target with two GT instances (units 0, 1) and two estimates (scores 0.9, 0.5); the
+    candidate pairs and their e_vsd per tau from ``table[(estimate, unit)]``."""
     units = {"scene_id": np.array([0, 0]), "im_id": np.array([0, 0]), "obj_id": np.array([1, 1])}
     results = _Rows(scene_id=np.array([0, 0]), im_id=np.array([0, 0]), obj_id=np.array([1, 1]),
                     score=np.array([0.9, 0.5]))
-    tkey, kept, pe, pu = candidate_pairs(units, results)
-    table = {(0, 0): [0.1, 0.6], (0, 1): [0.2, 0.3], (1, 0): [0.4, 0.4], (1, 1): [0.9, 0.9]}
-    pair_vsd = np.array([table[(int(e), int(u))] for e, u in zip(pe, pu)])
+    pairs = candidate_pairs(units, results)
+    pair_vsd = np.array([table[(int(e), int(u))] for e, u in zip(pairs[2], pairs[3])])
+    return units, results, pairs, pair_vsd
+
+
+def test_match_vsd_is_per_tau():
+    # One target with two instances and two estimates; the better match flips at tau index 1.
+    units, results, (tkey, kept, pe, pu), pair_vsd = _two_instances_two_estimates(
+        {(0, 0): [0.1, 0.6], (0, 1): [0.2, 0.3], (1, 0): [0.4, 0.4], (1, 1): [0.9, 0.9]})
     got = match_vsd(units, results, tkey, kept, pe, pu, pair_vsd)
     # tau 0: est 0 (higher score) takes unit 0 (0.1), est 1 gets unit 1 (0.9);
     # tau 1: est 0 takes unit 1 (0.3), est 1 gets unit 0 (0.4).
@@ -131,12 +138,8 @@ def test_vsd_ar_is_matched_per_tau_and_theta_as_bop_toolkit():
         (tau1, 0.2): e0 takes u0 (0.1); e1: none -> 1 TP
         (tau1, 0.5): e0: u0 0.1 and u1 0.4 both below, takes the lower, u0; e1: none -> 1 TP
     -> u0 is a TP in all 4 cells, u1 in none: AR_VSD = 4 / 8 = 0.5."""
-    units = {"scene_id": np.array([0, 0]), "im_id": np.array([0, 0]), "obj_id": np.array([1, 1])}
-    results = _Rows(scene_id=np.array([0, 0]), im_id=np.array([0, 0]), obj_id=np.array([1, 1]),
-                    score=np.array([0.9, 0.5]))
-    tkey, kept, pe, pu = candidate_pairs(units, results)
-    table = {(0, 0): [0.3, 0.1], (0, 1): [0.6, 0.4], (1, 0): [0.1, 0.05], (1, 1): [0.9, 0.9]}
-    pair_vsd = np.array([table[(int(e), int(u))] for e, u in zip(pe, pu)])
+    units, results, (tkey, kept, pe, pu), pair_vsd = _two_instances_two_estimates(
+        {(0, 0): [0.3, 0.1], (0, 1): [0.6, 0.4], (1, 0): [0.1, 0.05], (1, 1): [0.9, 0.9]})
     thetas = np.array([0.2, 0.5])
     per_tau = match_vsd(units, results, tkey, kept, pe, pu, pair_vsd)
     np.testing.assert_allclose(per_tau, [[0.3, 0.1], [0.9, 0.9]], rtol=0, atol=0)

@@ -139,3 +139,32 @@ def test_files_condition_of_a_dataset_with_several():
         t.files_condition(["auto", "fixed"], auto[:1] + [Path("p_quickstart-test-L1fixed.csv")])
     with pytest.raises(ValueError, match="one of the dataset's camera conditions"):
         t.files_condition(["auto", "fixed"], [Path("gt_quickstart-test-L3.csv")])
+
+
+def test_a_bad_results_file_exits_2_with_its_line(tmp_path, capsys):
+    """lightlab's own refusal of a malformed results file reaches the user as a message and
+    exit 2, not a traceback; the --work folder's links are re-pointed, foreign files refused."""
+    bop = tmp_path / "bop"
+    (bop / "scripts").mkdir(parents=True)
+    (bop / "scripts" / "eval_bop19_pose.py").write_text("")
+    (bop / "bop_toolkit_lib").mkdir()
+    (bop / "bop_toolkit_lib" / "misc.py").write_text("def get_eval_calc_errors_script_name(a, b, c): pass\n")
+    t = _tool()
+    ds = tmp_path / "ds"
+    (ds / "test_L3").mkdir(parents=True)
+    (ds / "camera.json").write_text(json.dumps({"width": 64, "height": 48, "fx": 50, "fy": 50, "cx": 32, "cy": 24}))
+    bad = tmp_path / "gt_ds-test-L3.csv"
+    bad.write_text("scene_id,im_id,obj_id,score,R,t,time\n0,0,1,1.0,1 0 0,0 0 0,1\n")
+    assert t.main(["--bop-toolkit", str(bop), "--dataset", str(ds), "--results", str(bad),
+                   "--work", str(tmp_path / "w")]) == 2
+    assert "compare_bop_toolkit:" in capsys.readouterr().err
+    (tmp_path / "w").mkdir(exist_ok=True)
+    link = tmp_path / "w" / "x"
+    t._link(link, ds)
+    t._link(link, bad)  # re-pointed
+    assert link.resolve() == bad.resolve()
+    (tmp_path / "w" / "own.txt").write_text("mine")
+    import pytest
+    with pytest.raises(FileExistsError):
+        t._link(tmp_path / "w" / "own.txt", ds)
+    assert (tmp_path / "w" / "own.txt").read_text() == "mine"

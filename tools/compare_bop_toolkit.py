@@ -40,8 +40,9 @@ MSSD in mm, MSPD in px x 640 / width, e_vsd per tau), and the VSD timings: bop_t
 ``eval_calc_errors.py`` own "Calculation of errors for N estimates took Xs" for VSD against
 lightlab's VSD time (ray casts and e_vsd) on the same pairs. ``--json`` writes all of it.
 
-Exit codes: 0 done; 2 bad arguments (a missing bop_toolkit folder, a file name that does not
-parse, ...); 1 a bop_toolkit or lightlab failure.
+Exit codes: 0 done; 2 bad input, with its message (a missing bop_toolkit folder, a file name that
+does not parse, a results file or dataset that lightlab refuses, a --work folder holding other
+files); 1 a bop_toolkit failure.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ import argparse
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -155,11 +157,22 @@ def _fail(msg: str, code: int = 2) -> int:
 
 
 def _parse_name(path: Path):
-    """(method, dataset, split folder) of METHOD_DATASET-SPLIT[-TYPE].csv, or None."""
-    m = re.fullmatch(r"([A-Za-z0-9]+)_([A-Za-z0-9]+)-([A-Za-z0-9]+)(?:-([A-Za-z0-9]+))?\.csv", path.name)
-    if not m:
+    """(method, dataset, split folder) of METHOD_DATASET-SPLIT[-TYPE].csv, or None: lightlab's
+    results-name parser, narrowed to ASCII letters and digits and no run id, the names that
+    bop_toolkit's scripts take apart the same way (the dataset name also goes into paths and
+    the environment of its processes)."""
+    from lightlab.bop.results import parse_results_name
+    from lightlab.errors import ResultsFileError
+
+    try:
+        n = parse_results_name(path.name)
+    except ResultsFileError:
         return None
-    return m.group(1), m.group(2), m.group(3) + (f"_{m.group(4)}" if m.group(4) else "")
+    parts = [n.method, n.dataset, n.split] + ([n.split_type] if n.split_type else [])
+    if n.run_id is not None or not path.name.endswith(".csv") or \
+            not all(x.isascii() and x.isalnum() for x in parts):
+        return None
+    return n.method, n.dataset, n.split + (f"_{n.split_type}" if n.split_type else "")
 
 
 def _load_avg(path="/proc/loadavg") -> str:
@@ -170,24 +183,32 @@ def _load_avg(path="/proc/loadavg") -> str:
 
 
 # ------------------------------------------------------------------------------------ bop_toolkit
+def _link(path: Path, target: Path) -> None:
+    """``path`` -> ``target`` as a symlink; a link left by an earlier run into the same
+    ``--work`` folder is re-pointed, anything else already there is refused (never deleted)."""
+    if path.is_symlink():
+        if path.resolve() == target:
+            return
+        path.unlink()
+    elif path.exists():
+        raise FileExistsError(f"{path} exists and is not a link this script made; choose another --work folder")
+    path.symlink_to(target, target_is_directory=target.is_dir())
+
+
 def bop_env(bop_dir: Path, dataset_dir: Path, name: str, files: list[Path], work: Path,
             python: str) -> tuple[dict, Path]:
     """Lay out ``work`` (datasets/NAME -> the dataset, results/ -> the files, eval/, shim/) and
     return the environment and the ``python`` wrapper that bop_toolkit's processes run with."""
     for sub in ("datasets", "results", "eval", "shim"):
         (work / sub).mkdir(parents=True, exist_ok=True)
-    link = work / "datasets" / name
-    if not link.exists():
-        link.symlink_to(dataset_dir.resolve(), target_is_directory=True)
+    _link(work / "datasets" / name, dataset_dir.resolve())
     for f in files:
-        dst = work / "results" / f.name
-        if not dst.exists():
-            dst.symlink_to(f.resolve())
+        _link(work / "results" / f.name, f.resolve())
     (work / "shim" / "sitecustomize.py").write_text(_SITECUSTOMIZE)
     # bop_toolkit's scripts start "python" from PATH: a wrapper (not a symlink, which would lose
     # a virtual environment's site-packages) that runs the chosen interpreter.
     py_link = work / "shim" / "python"
-    py_link.write_text(f'#!/bin/sh\nexec "{shutil.which(python) or python}" "$@"\n')
+    py_link.write_text(f'#!/bin/sh\nexec {shlex.quote(shutil.which(python) or python)} "$@"\n')
     py_link.chmod(0o755)
     env = dict(os.environ)
     env.update({
@@ -274,19 +295,26 @@ def _levels(ds, files: list[Path]) -> list[dict]:
     return level_table(ds, files_condition(dataset_conditions(ds), files))[0]
 
 
+def _lightlab_inputs(dataset_dir: Path, files: list[Path]) -> tuple:
+    """The dataset, ``{method: {split: Results}}`` of ``files`` and the evaluator's model data."""
+    from lightlab.bop.reader import BopDataset
+    from lightlab.eval.api import MAX_SYM_DISC_STEP, parse_results
+    from lightlab.eval.matching import ModelData
+
+    ds = BopDataset(dataset_dir)
+    by_method = parse_results(ds, [str(f) for f in files], None, [r["split"] for r in _levels(ds, files)])
+    models = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP) for o, info in ds.models_info("eval").items()}
+    return ds, by_method, models
+
+
 def time_lightlab_vsd(dataset_dir: Path, files: list[Path]) -> tuple[float, int]:
     """lightlab's VSD alone (a fresh scorer: set-up, ray casts, e_vsd) on the candidate pairs of
     ``files``: (seconds, pairs)."""
-    from lightlab.bop.reader import BopDataset
     from lightlab.eval import vsd as V
-    from lightlab.eval.api import MAX_SYM_DISC_STEP, parse_results
-    from lightlab.eval.matching import ModelData, candidate_pairs, split_units
+    from lightlab.eval.matching import candidate_pairs, split_units
 
-    ds = BopDataset(dataset_dir)
-    levels = _levels(ds, files)
-    by_method = parse_results(ds, [str(f) for f in files], None, [r["split"] for r in levels])
-    minfo = ds.models_info("eval")
-    diam = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP).diameter_mm for o, info in minfo.items()}
+    ds, by_method, models = _lightlab_inputs(dataset_dir, files)
+    diam = {o: md.diameter_mm for o, md in models.items()}
     work = []
     for f in files:
         method, _, split = _parse_name(f)
@@ -328,17 +356,12 @@ def _bop_errors(folder: Path) -> dict:
 # ------------------------------------------------------------------------------------ lightlab
 def run_lightlab(dataset_dir: Path, files: list[Path]) -> dict:
     """lightlab's AR_VSD / AR_MSSD / AR_MSPD / AR and pair errors per file (VSD timed)."""
-    from lightlab.bop.reader import BopDataset
     from lightlab.eval import matching as MT
     from lightlab.eval import vsd as V
-    from lightlab.eval.api import MAX_SYM_DISC_STEP, parse_results, unit_values
-    from lightlab.eval.matching import ModelData, candidate_pairs, evaluate_split, split_units
+    from lightlab.eval.api import unit_values
+    from lightlab.eval.matching import candidate_pairs, evaluate_split, split_units
 
-    ds = BopDataset(dataset_dir)
-    levels = _levels(ds, files)
-    by_method = parse_results(ds, [str(f) for f in files], None, [r["split"] for r in levels])
-    minfo = ds.models_info("eval")
-    models = {o: ModelData.from_dataset(ds, o, info, MAX_SYM_DISC_STEP) for o, info in minfo.items()}
+    ds, by_method, models = _lightlab_inputs(dataset_dir, files)
     load0 = _load_avg()
     t_init = time.perf_counter()
     scorer = V.VsdScorer(ds, {o: md.diameter_mm for o, md in models.items()})
@@ -448,7 +471,14 @@ def main(argv=None) -> int:
                          "and lightlab's scorer alternately on all files (default 0)")
     ap.add_argument("--timing-only", action="store_true", help="skip the comparison; only the timing repeats")
     a = ap.parse_args(argv)
+    from lightlab.errors import LightlabError
+    try:
+        return _run(a)
+    except (LightlabError, FileExistsError) as exc:
+        return _fail(str(exc))
 
+
+def _run(a: argparse.Namespace) -> int:
     if a.make_synthetic:
         root, files = make_synthetic(Path(a.make_synthetic))
         print(f"dataset: {root}\nresults: " + " ".join(map(str, files)) +
@@ -481,10 +511,8 @@ def main(argv=None) -> int:
     if len(names) != 1:
         return _fail(f"results files name several datasets: {sorted(names)}")
     name = names.pop()
-    from lightlab.bop.reader import BopDataset
-    from lightlab.eval.api import dataset_conditions
-    try:
-        files_condition(dataset_conditions(BopDataset(dataset_dir)), files)
+    try:  # lightlab reads every file first, so bad input stops before bop_toolkit's long run
+        _lightlab_inputs(dataset_dir, files)
     except ValueError as exc:
         return _fail(str(exc))
 
@@ -515,7 +543,8 @@ def main(argv=None) -> int:
               f"ratio {b_s / l_s:.2f}x; load {l0} -> {reps[-1]['load_after']}")
     report["timing"]["repeats"] = reps
     if a.json:
-        Path(a.json).write_text(json.dumps(report, indent=1, default=float))
+        from lightlab.io.atomic import atomic_write_text
+        atomic_write_text(a.json, json.dumps(report, indent=1, default=float))
     return 0
 
 
