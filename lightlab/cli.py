@@ -20,7 +20,7 @@ from lightlab.version import __version__
 from lightlab.errors import USER_ERROR_EXIT_CODE, LightlabError
 # no Ray import here: only a --ray run loads Ray (lightlab.pipeline.cluster)
 from lightlab.io.argtypes import int_in_range, positive_int
-from lightlab.io.interrupt import report_interrupt
+from lightlab.io.interrupt import INTERRUPT_EXIT_CODE, interrupt_requested, report_interrupt, sticky_interrupts
 from lightlab.pipeline.cluster import add_ray_arguments, ray_address, ray_executor
 
 # file-system failures the user can fix; they exit 2 with the file named, not a traceback
@@ -352,26 +352,43 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one ``lightlab`` command; its exit code (0, 1 for findings, 2 for bad input, 130 for Ctrl-C)."""
+    try:
+        with sticky_interrupts():
+            parser = build_parser()
+            args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("lightlab: interrupted while starting; nothing was written", file=sys.stderr, flush=True)
+        return INTERRUPT_EXIT_CODE
     if not getattr(args, "command", None):
         parser.print_help()
         return USER_ERROR_EXIT_CODE
     warnings.simplefilter("default")
+
+    def interrupted() -> int:
+        return report_interrupt(args.command, list(sys.argv[1:] if argv is None else argv), getattr(args, "out", None))
+
     try:
-        _refuse_nul_bytes(args)
-        return int(args.func(args) or 0)
+        with sticky_interrupts():
+            _refuse_nul_bytes(args)
+            code = int(args.func(args) or 0)
+        # a Ctrl-C that a library swallowed (the command then ran on) is still reported
+        return interrupted() if interrupt_requested() else code
     except LightlabError as exc:
+        if interrupt_requested() or _caused_by_interrupt(exc):  # e.g. "Mitsuba could not build" from a Ctrl-C
+            return interrupted()
         print(f"lightlab {args.command}: error: {exc.format()}", file=sys.stderr)
         return USER_ERROR_EXIT_CODE
     except KeyboardInterrupt:
-        return report_interrupt(args.command, list(sys.argv[1:] if argv is None else argv), getattr(args, "out", None))
+        return interrupted()
     except RuntimeError as exc:
-        if not _caused_by_interrupt(exc):
+        if not (interrupt_requested() or _caused_by_interrupt(exc)):
             raise
         # drjit re-raises a Ctrl-C inside mi.render as a RuntimeError caused by the KeyboardInterrupt
-        return report_interrupt(args.command, list(sys.argv[1:] if argv is None else argv), getattr(args, "out", None))
+        return interrupted()
     except OSError as exc:
+        if interrupt_requested():  # e.g. a pipe to a worker that the interrupt stopped
+            return interrupted()
         if exc.errno not in _USER_FIXABLE_ERRNOS:
             raise
         # every file is written under a temporary name and renamed, so what is on disk stays whole
@@ -380,6 +397,10 @@ def main(argv: list[str] | None = None) -> int:
               f"    expected: {_USER_FIXABLE_ERRNOS[exc.errno]}; nothing half-written was left; "
               "run the same command again to resume", file=sys.stderr)
         return USER_ERROR_EXIT_CODE
+    except Exception:
+        if interrupt_requested():  # any other failure on the way out of an interrupted command
+            return interrupted()
+        raise
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ FLOOR_OF = {pkg: i for i, floor in enumerate(FLOORS) for pkg in floor}
 # eval/vsd.py loads the model renderer (Mitsuba) only when VSD is asked for, so the evaluator and
 # its metric code stay usable and testable without Mitsuba; pipeline/cluster.py loads Ray (the
 # optional extra lightlab[ray]) only when a render or study is given --ray / ray=.
-BODY_IMPORTS_ALLOWED = {"cli.py", "bop/cli.py", "eval/cli.py", "models/cli.py", "viz/cli.py", "__init__.py",
+BODY_IMPORTS_ALLOWED = {"__main__.py", "cli.py", "bop/cli.py", "eval/cli.py", "models/cli.py", "viz/cli.py", "__init__.py",
                         "rendering/denoise.py", "eval/vsd.py", "pipeline/cluster.py",
                         "lighting/nir.py"}
 # lightlab/<name>.py and lightlab/<name>/: `from lightlab import <name>` imports that module

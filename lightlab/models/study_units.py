@@ -18,6 +18,7 @@ import numpy as np
 
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import atomic_write_bytes, atomic_write_json, file_sha256, read_json
+from lightlab.io.interrupt import children_ignore_sigint, ignore_sigint
 from lightlab.models.icp import ICP_FLIP_MARGIN
 from lightlab.models.study_spec import DATASET_NAME
 from lightlab.models.train import predict, read_checkpoint, refine_checkpoint, save_checkpoint, train
@@ -58,23 +59,45 @@ def _run_units_parallel(todo: list, workers: int, log_dir: Path, log) -> None:
     t0 = time.perf_counter()
     finished: dict[str, float] = {}  # unit -> seconds from its first log line to done
     family = {item[0]: item[1].family for item in todo}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-        futures = {ex.submit(_train_unit_logged, (*item, str(log_dir / f"{item[0]}.log"))): item[0] for item in todo}
-        pending = set(futures)
-        while pending:
-            done, pending = wait(pending, timeout=STATUS_S, return_when=FIRST_COMPLETED)
-            for fut in done:
-                name = futures[fut]
-                try:
-                    finished[name] = fut.result()
-                except Exception as e:
-                    for other in pending:
-                        other.cancel()
-                    raise LightlabError("a study unit failed", file=str(log_dir / f"{name}.log"), where=name,
-                                        expected="the unit to train and predict",
-                                        found=f"{type(e).__name__}: {str(e).strip()[:300]}") from e
-                log(f"[{name}] done in {format_duration(finished[name])}")
-            log(_status_line(todo, finished, family, log_dir, workers, time.perf_counter() - t0))
+    with children_ignore_sigint() as started:  # Ctrl-C: reported once, by this process, never by a worker
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=ignore_sigint)
+        try:
+            # 3.11 starts the worker processes as tasks are submitted: inside the block
+            futures = {ex.submit(_train_unit_logged, (*item, str(log_dir / f"{item[0]}.log"))): item[0]
+                       for item in todo}
+            started()
+            _wait_for_units(ex, futures, finished, family, todo, log_dir, workers, t0, log)
+        except KeyboardInterrupt:
+            # stop the running units now instead of waiting for them to finish (a rerun redoes them);
+            # ProcessPoolExecutor has no terminate() before Python 3.14
+            for proc in list((getattr(ex, "_processes", None) or {}).values()):
+                proc.terminate()
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+        except BaseException:  # a failed unit: the running ones finish and are kept (resume)
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+        ex.shutdown(wait=True)
+
+
+def _wait_for_units(ex, futures: dict, finished: dict, family: dict, todo: list, log_dir: Path, workers: int,
+                    t0: float, log) -> None:
+    """Collect the units of ``futures`` as they finish, logging each and a status line."""
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=STATUS_S, return_when=FIRST_COMPLETED)
+        for fut in done:
+            name = futures[fut]
+            try:
+                finished[name] = fut.result()
+            except Exception as e:
+                for other in pending:
+                    other.cancel()
+                raise LightlabError("a study unit failed", file=str(log_dir / f"{name}.log"), where=name,
+                                    expected="the unit to train and predict",
+                                    found=f"{type(e).__name__}: {str(e).strip()[:300]}") from e
+            log(f"[{name}] done in {format_duration(finished[name])}")
+        log(_status_line(todo, finished, family, log_dir, workers, time.perf_counter() - t0))
 
 
 def _status_line(todo: list, finished: dict[str, float], family: dict[str, str], log_dir: Path, workers: int,

@@ -47,7 +47,7 @@ from lightlab.bop.reader import BopDataset
 from lightlab.bop.writer import MODEL_DIRS, write_camera_json, write_models, write_test_targets
 from lightlab.errors import LightlabError
 from lightlab.io.atomic import TMP_SUFFIX, atomic_write_json, atomic_write_text, file_sha256, read_json, sweep_temp_files
-from lightlab.io.interrupt import children_ignore_sigint
+from lightlab.io.interrupt import children_ignore_sigint, ignore_sigint, raise_if_interrupted
 from lightlab.pipeline.progress import ProgressReporter, render_header
 from lightlab.pipeline.unit import STATE_DIR, render_unit
 from lightlab.plan.conditions import ladder_record
@@ -295,6 +295,7 @@ _WORKER: dict = {}
 
 
 def _worker_init(plan_bytes: bytes, variant: str, threads: int, queue) -> None:
+    ignore_sigint()  # the parent reports a Ctrl-C once and terminates the pool
     _WORKER["plan"] = pickle.loads(plan_bytes)
     _WORKER["variant"] = variant
     _WORKER["queue"] = queue
@@ -437,6 +438,7 @@ def _render_units(plan: T.DatasetPlan, root: Path, variant: str, units: list[T.U
     if workers <= 1 or len(units) <= 1:
         set_variant(variant)
         for scene in units:
+            raise_if_interrupted()
             res = render_unit_once(plan, scene, root, variant, reporter.advance, wait)
             if res is not None:
                 results.append(res)

@@ -25,6 +25,7 @@ from lightlab.bop import layout
 from lightlab.bop.gt_info import compute_gt_info, quantize_depth
 from lightlab.bop.writer import SceneWriter
 from lightlab.io.atomic import atomic_write_json, file_sha256, read_json
+from lightlab.io.interrupt import raise_if_interrupted
 from lightlab.camera.depth_sensor import depth_rng, level_depth_mm, settings_record
 from lightlab.camera.develop import condition_exposures, develop_levels
 from lightlab.camera.exposure import Exposure
@@ -291,6 +292,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     render_only_s = 0.0
     aux_only_s = 0.0  # the denoiser's albedo/normal AOV renders (inside "denoise")
     for k in range(restored, len(scene.views)):
+        raise_if_interrupted()  # a Ctrl-C that a library swallowed stops here
         view, vscene = scene.views[k], scene.view_scene(k)
         if replayed and k != renderer_view:
             render_only_s += float(renderer.timings().get("render", {}).get("seconds", 0.0))
