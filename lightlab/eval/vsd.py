@@ -62,6 +62,9 @@ VSD_TAUS_REL = np.arange(0.05, 0.51, 0.05)   # misalignment tolerance, x diamete
 VSD_THETAS = np.arange(0.05, 0.51, 0.05)     # correctness thresholds on e_vsd
 #: Bytes of GT-pose model renders kept across levels and methods (the levels share the geometry).
 GT_CACHE_BYTES = 512 * 2 ** 20
+#: Bytes of test depth images (float32) kept across results files: the methods of a level score
+#: the same images, and each read also checks the path and hashes the PNG.
+DEPTH_CACHE_BYTES = 128 * 2 ** 20
 #: Pairs whose renders are cast together (whole images; the renders of a block are held at once).
 PAIRS_PER_BLOCK = 512
 
@@ -163,7 +166,8 @@ class VsdScorer:
 
     ``diameters_mm``: obj_id -> diameter (``models_info``). The image size is ``camera.json``'s
     (else the first depth image's; every depth image must have it); the test depth is ``depth/`` x ``depth_scale`` (mm). GT-pose
-    renders are cached across levels and methods (up to :data:`GT_CACHE_BYTES`).
+    renders are cached across levels and methods (up to :data:`GT_CACHE_BYTES`), the test depth
+    of each image across results files (up to :data:`DEPTH_CACHE_BYTES`).
     ``seconds``, ``n_pairs``, ``n_rendered`` and ``n_skipped`` accumulate the cost."""
 
     def __init__(self, ds, diameters_mm: Mapping[int, float], variant: str = "auto",
@@ -179,10 +183,23 @@ class VsdScorer:
         self.image_size = (cam.width, cam.height) if cam is not None else None
         self._gt_cache: dict[tuple, ModelDistance] = {}
         self._gt_cache_bytes = 0
+        self._depth_cache: dict[tuple[str, int, int], np.ndarray] = {}
+        self._depth_cache_bytes = 0
         self.seconds = time.perf_counter() - t0
         self.n_pairs = self.n_rendered = self.n_skipped = 0
 
     def _test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
+        key = (split, int(scene_id), int(im_id))
+        depth = self._depth_cache.get(key)
+        if depth is None:
+            depth = self._read_test_depth(*key)
+            if self._depth_cache_bytes + depth.nbytes <= DEPTH_CACHE_BYTES:
+                depth.setflags(write=False)
+                self._depth_cache[key] = depth
+                self._depth_cache_bytes += depth.nbytes
+        return depth
+
+    def _read_test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
         try:
             # float32, as bop_toolkit loads it: the rounding can decide a pixel at exactly delta
             depth = self.ds.read_depth_mm(split, scene_id, im_id, dtype=np.float32)
