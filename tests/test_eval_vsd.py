@@ -69,6 +69,66 @@ def test_formula_matches_pixel_reference_on_random_maps():
         assert np.all(np.diff(got) <= 1e-15)  # a larger tau never costs more
 
 
+def test_step_counts_by_sorted_lookup_equal_the_per_tau_comparison():
+    """The scorer counts far pixels per tau by one sorted lookup; it gives the counts of
+    ``dists >= tau`` per tau, also at ties: here the taus are some of the pixel distances
+    themselves, so several pixels sit exactly on a tau."""
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        est, gt, test = _random_maps(rng)
+        test32 = test.astype(np.float32)
+        diam = float(rng.uniform(40, 200))
+        v_g = V.visib_mask_gt(test, gt, 15.0)
+        inter = v_g & V.visib_mask_est(test, est, v_g, 15.0)
+        dists = np.abs(gt[inter] - est[inter]) / diam
+        taus = np.unique(np.concatenate([rng.choice(dists, 4), TAUS])) if dists.size else TAUS
+        got = V._vsd_errors_f32(est, gt, test32, test == 0, diam, 15.0, taus)
+        union = int((v_g | V.visib_mask_est(test, est, v_g, 15.0)).sum())
+        if union == 0:
+            assert got.tolist() == [1.0] * len(taus)
+            continue
+        want = ((dists[:, None] >= taus[None, :]).sum(axis=0) + union - int(inter.sum())) / union
+        assert np.array_equal(got, want)
+        # taus not ascending: the per-tau comparison, same values in that order
+        assert np.array_equal(V._vsd_errors_f32(est, gt, test32, test == 0, diam, 15.0, taus[::-1]), want[::-1])
+
+
+def test_scorer_converts_each_test_depth_once_across_results_files(boxes, tmp_path, monkeypatch):
+    """Several results files of one split: the scorer reads each depth image once, and its
+    cached whole-image float32 distances give the same e_vsd as a fresh scorer per file."""
+    ds, sp = boxes, "test_L1"
+    rng = np.random.default_rng(5)
+    files = []
+    for name, noise in (("pa", 0.05), ("pb", 0.2)):
+        rows = []
+        for tg in ds.test_targets():
+            gt = [g for g in ds.scene_gt(sp, tg["scene_id"])[tg["im_id"]] if g["obj_id"] == tg["obj_id"]][0]
+            dR = Rotation.from_rotvec(rng.normal(size=3) * noise).as_matrix()
+            rows.append((tg["scene_id"], tg["im_id"], tg["obj_id"], dR @ gt["cam_R_m2c"],
+                         np.asarray(gt["cam_t_m2c"], float) + rng.normal(0, 5.0, 3)))
+        files.append(_write_results(ds, sp, tmp_path / f"{name}_boxes-test-L1.csv", rows))
+    diam = {o: float(i["diameter"]) for o, i in ds.models_info("eval").items()}
+    units = split_units(ds, sp)
+    fresh = []
+    for res in files:
+        _, _, pe, pu = candidate_pairs(units, res)
+        fresh.append(V.VsdScorer(ds, diam).pair_errors(sp, units, res, pe, pu))
+    reads = []
+    orig = ds.read_depth_mm
+    monkeypatch.setattr(ds, "read_depth_mm", lambda *a, **k: reads.append(a[:3]) or orig(*a, **k))
+    shared = V.VsdScorer(ds, diam)
+    for res, want in zip(files, fresh):
+        _, _, pe, pu = candidate_pairs(units, res)
+        assert np.array_equal(shared.pair_errors(sp, units, res, pe, pu), want)
+    assert reads and len(reads) == len(set(reads))  # each image once for both files
+    # the cached distances are the window conversion's, in float32
+    (sp_, sc, im, kb), dist = next(iter(shared._depth_cache.items()))
+    K = np.frombuffer(kb).reshape(3, 3)
+    depth = orig(sp_, sc, im, dtype=np.float32)
+    assert np.array_equal(dist, V.dist_from_depth_window(depth, K, (0, depth.shape[1], 0, depth.shape[0]))
+                          .astype(np.float32))
+
+
 def test_visibility_rules_by_hand():
     # One row of 6 pixels, distances in mm (K = identity-like: use the distance form directly).
     test = np.array([[500.0, 0.0, 300.0, 300.0, 500.0, 500.0]])

@@ -62,8 +62,8 @@ VSD_TAUS_REL = np.arange(0.05, 0.51, 0.05)   # misalignment tolerance, x diamete
 VSD_THETAS = np.arange(0.05, 0.51, 0.05)     # correctness thresholds on e_vsd
 #: Bytes of GT-pose model renders kept across levels and methods (the levels share the geometry).
 GT_CACHE_BYTES = 512 * 2 ** 20
-#: Bytes of test depth images (float32) kept across results files: the methods of a level score
-#: the same images, and each read also checks the path and hashes the PNG.
+#: Bytes of test distance images (float32, whole images) kept across results files: the methods
+#: of a level score the same images, and each read also checks the path and hashes the PNG.
 DEPTH_CACHE_BYTES = 128 * 2 ** 20
 #: Pairs whose renders are cast together (whole images; the renders of a block are held at once).
 PAIRS_PER_BLOCK = 512
@@ -96,16 +96,32 @@ def vsd_errors(dist_est_mm: np.ndarray, dist_gt_mm: np.ndarray, dist_test_mm: np
     d_t = np.asarray(dist_test_mm, dtype=np.float64)
     if not (d_e.shape == d_g.shape == d_t.shape):
         raise ValueError(f"distance images differ in shape: {d_e.shape}, {d_g.shape}, {d_t.shape}")
-    taus = np.asarray(taus_rel, dtype=np.float64)
-    v_g = visib_mask_gt(d_t, d_g, delta_mm)
-    v_e = visib_mask_est(d_t, d_e, v_g, delta_mm)
-    inter = v_g & v_e
-    n_union = int((v_g | v_e).sum())
+    return _vsd_errors_f32(d_e, d_g, d_t.astype(np.float32), d_t == 0, float(diameter_mm), float(delta_mm),
+                           np.asarray(taus_rel, dtype=np.float64))
+
+
+def _vsd_errors_f32(d_e: np.ndarray, d_g: np.ndarray, test32: np.ndarray, test_none: np.ndarray,
+                    diameter_mm: float, delta_mm: float, taus: np.ndarray) -> np.ndarray:
+    """:func:`vsd_errors` given the scene's distances already in float32 (``test32``) and where
+    it has none (``test_none``, bool): the masks of :func:`visib_mask_gt` / :func:`visib_mask_est`
+    with the same float32 differences, and the step counts per tau by one sorted lookup when
+    ``taus`` ascend (bop_toolkit's do): the same counts as ``dists >= tau`` per tau."""
+    e_on = d_e > 0
+    v_g = (((d_g.astype(np.float32) - test32) <= delta_mm) | test_none) & (d_g > 0)
+    # visib_mask_est: (visible alone | visible in the GT pose) where the estimate is rendered
+    v_e = (((d_e.astype(np.float32) - test32) <= delta_mm) | test_none | v_g) & e_on
+    n_union = int(np.count_nonzero(v_g | v_e))
     if n_union == 0:
         return np.ones(len(taus))
-    n_comp = n_union - int(inter.sum())
-    dists = np.abs(d_g[inter] - d_e[inter]) / float(diameter_mm)
-    n_far = (dists[:, None] >= taus[None, :]).sum(axis=0)
+    inter = v_g & v_e
+    n_comp = n_union - int(np.count_nonzero(inter))
+    dists = np.abs(d_g[inter] - d_e[inter]) / diameter_mm
+    if len(taus) > 1 and np.all(taus[1:] >= taus[:-1]) and not np.isnan(dists).any():
+        # k = #{tau <= dist} per pixel; a pixel is far at tau_j for every j < k
+        per_k = np.bincount(np.searchsorted(taus, dists, side="right"), minlength=len(taus) + 1)
+        n_far = np.cumsum(per_k[::-1])[::-1][1:]
+    else:
+        n_far = (dists[:, None] >= taus[None, :]).sum(axis=0)
     return (n_far + n_comp) / float(n_union)
 
 
@@ -166,8 +182,8 @@ class VsdScorer:
 
     ``diameters_mm``: obj_id -> diameter (``models_info``). The image size is ``camera.json``'s
     (else the first depth image's; every depth image must have it); the test depth is ``depth/`` x ``depth_scale`` (mm). GT-pose
-    renders are cached across levels and methods (up to :data:`GT_CACHE_BYTES`), the test depth
-    of each image across results files (up to :data:`DEPTH_CACHE_BYTES`).
+    renders are cached across levels and methods (up to :data:`GT_CACHE_BYTES`), the test
+    distance image of each image (float32) across results files (up to :data:`DEPTH_CACHE_BYTES`).
     ``seconds``, ``n_pairs``, ``n_rendered`` and ``n_skipped`` accumulate the cost."""
 
     def __init__(self, ds, diameters_mm: Mapping[int, float], variant: str = "auto",
@@ -183,23 +199,27 @@ class VsdScorer:
         self.image_size = (cam.width, cam.height) if cam is not None else None
         self._gt_cache: dict[tuple, ModelDistance] = {}
         self._gt_cache_bytes = 0
-        self._depth_cache: dict[tuple[str, int, int], np.ndarray] = {}
+        self._depth_cache: dict[tuple, np.ndarray] = {}
         self._depth_cache_bytes = 0
         self.seconds = time.perf_counter() - t0
         self.n_pairs = self.n_rendered = self.n_skipped = 0
 
-    def _test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
-        key = (split, int(scene_id), int(im_id))
-        depth = self._depth_cache.get(key)
-        if depth is None:
-            depth = self._read_test_depth(*key)
-            if self._depth_cache_bytes + depth.nbytes <= DEPTH_CACHE_BYTES:
-                depth.setflags(write=False)
-                self._depth_cache[key] = depth
-                self._depth_cache_bytes += depth.nbytes
-        return depth
+    def _test_dist32(self, split: str, scene_id: int, im_id: int, K: np.ndarray) -> np.ndarray:
+        """The scene's distance image of the whole image (:func:`dist_from_depth_window` of the
+        float32 test depth, then float32: all VSD reads of it), kept across results files."""
+        K = np.asarray(K, dtype=np.float64)
+        key = (split, int(scene_id), int(im_id), K.tobytes())
+        dist = self._depth_cache.get(key)
+        if dist is None:
+            depth = self._test_depth(split, int(scene_id), int(im_id))
+            dist = dist_from_depth_window(depth, K, (0, depth.shape[1], 0, depth.shape[0])).astype(np.float32)
+            if self._depth_cache_bytes + dist.nbytes <= DEPTH_CACHE_BYTES:
+                dist.setflags(write=False)
+                self._depth_cache[key] = dist
+                self._depth_cache_bytes += dist.nbytes
+        return dist
 
-    def _read_test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
+    def _test_depth(self, split: str, scene_id: int, im_id: int) -> np.ndarray:
         try:
             # float32, as bop_toolkit loads it: the rounding can decide a pixel at exactly delta
             depth = self.ds.read_depth_mm(split, scene_id, im_id, dtype=np.float32)
@@ -280,21 +300,23 @@ class VsdScorer:
                 self.image_size = (d0.shape[1], d0.shape[0])
             w, h = self.image_size
             gts, ests = self._render_block(units, results, block, pair_e, pair_u, gt_keys, w, h)
-            current, depth_test = None, None
+            current, dist_test = None, None
             for p in block:
                 e, u = int(pair_e[p]), int(pair_u[p])
-                if current != (sc_all[p], im_all[p]):
-                    current = (sc_all[p], im_all[p])
-                    depth_test = self._test_depth(split, int(current[0]), int(current[1]))
+                K = units["K"][u]
+                if current != (sc_all[p], im_all[p], K.tobytes()):
+                    current = (sc_all[p], im_all[p], K.tobytes())
+                    dist_test = self._test_dist32(split, int(current[0]), int(current[1]), K)
                 gt = self._gt_cache.get(gt_keys[p]) or gts[gt_keys[p]]
                 est = ests[e]
                 win = _union_window(est, gt)
                 if win is None:
                     continue  # neither pose is in the image: e_vsd = 1
                 # Outside the union of the two renders no pixel is in either visible mask.
-                out[p] = vsd_errors(_in_window(est, win), _in_window(gt, win),
-                                    dist_from_depth_window(depth_test, units["K"][u], win),
-                                    self.diameters_mm[int(units["obj_id"][u])], self.delta_mm, self.taus_rel)
+                u0, u1, v0, v1 = win
+                test32 = dist_test[v0:v1, u0:u1]
+                out[p] = _vsd_errors_f32(_in_window(est, win), _in_window(gt, win), test32, test32 == 0,
+                                         self.diameters_mm[int(units["obj_id"][u])], self.delta_mm, self.taus_rel)
         self.n_pairs += P
         self.seconds += time.perf_counter() - t0
         return out
