@@ -75,3 +75,42 @@ def test_kernel_rays_are_bit_equal_to_the_numpy_rays():
     got_o = np.stack([np.array(c) for c in (o.x, o.y, o.z)], axis=1)
     assert n == len(want_d) > 1000
     assert np.array_equal(got_d, want_d) and np.array_equal(got_o, want_o)
+
+
+def test_spans_of_the_enclosing_polytope_lose_no_hit():
+    """The Dr.Jit caster casts only the row spans that a polytope enclosing the model can cover:
+    on a thin, non-convex model (a flat L of two boxes) in many poses, its distances are bit
+    for bit those of casting every pixel of the projected box of the vertices."""
+    from lightlab.rendering import model_depth as M
+
+    a, f = _box_mesh_mm()
+    a = a * [2.0, 0.2, 0.1]  # 80 x 6 x 5 mm
+    b = a[:, [1, 0, 2]] + [37.0, 37.0, 0.0]  # the L's other arm
+    verts, faces = np.concatenate([a, b]), np.concatenate([f, f + 8])
+    caster = ModelDistanceCaster({3: (verts, faces)}, "llvm_ad_rgb")
+    poly = caster._models[3][3]
+    assert poly is not None and len(poly) < 200
+    # the polytope holds every vertex (its support along its own directions is the model's)
+    assert np.all(poly.min(axis=0) <= verts.min(axis=0) + 1e-9) and np.all(poly.max(axis=0) >= verts.max(axis=0) - 1e-9)
+    W, H = 96, 72
+    K = centred_K(W, H, 80.0)
+    rng = np.random.default_rng(9)
+    poses = [(Rotation.random(random_state=i).as_matrix(), np.array([*rng.uniform(-30, 30, 2), rng.uniform(150, 300)]),
+              K) for i in range(40)]
+    # the long arm along the optical axis, partly behind the camera: the whole image, no spans
+    poses.append((Rotation.from_euler("y", 90, degrees=True).as_matrix(), np.array([0.0, 0.0, 20.0]), K))
+    got = caster.distances(3, poses, W, H)
+    wins, spans = M._windows(verts, poses, W, H, hull=poly)
+    assert spans[-1] is None and wins[-1] == (0, W, 0, H)
+    cast = [sum(int((s[1] - s[0]).sum()) for s in spans[:-1])]
+    full = 0
+    for md, (R, t, K_) in zip(got[:-1], poses[:-1]):
+        ref = M._windows(verts, [(R, t, K_)], W, H)[0][0]  # the vertices' box, every pixel cast
+        want = caster._cast_jit(caster._models[3][0], *M._jit_rays([(ref, R, t, K_)]))
+        u0, u1, v0, v1 = ref
+        full += (u1 - u0) * (v1 - v0)
+        want_img = np.zeros((H, W))
+        want_img[v0:v1, u0:u1] = np.where(np.isfinite(want), want, 0.0).reshape(v1 - v0, u1 - u0)
+        assert np.array_equal(md.full(W, H), want_img)
+    assert (np.concatenate([m.full(W, H).ravel() for m in got[:-1]]) > 0).sum() > 1000
+    assert cast[0] < 0.8 * full  # the spans skip part of the boxes
