@@ -100,7 +100,7 @@ def test_spans_of_the_enclosing_polytope_lose_no_hit():
     # the long arm along the optical axis, partly behind the camera: the whole image, no spans
     poses.append((Rotation.from_euler("y", 90, degrees=True).as_matrix(), np.array([0.0, 0.0, 20.0]), K))
     got = caster.distances(3, poses, W, H)
-    wins, spans = M._windows(verts, poses, W, H, hull=poly)
+    wins, spans = M._windows(verts, poses, W, H, poly=poly)
     assert spans[-1] is None and wins[-1] == (0, W, 0, H)
     cast = [sum(int((s[1] - s[0]).sum()) for s in spans[:-1])]
     full = 0

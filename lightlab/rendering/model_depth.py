@@ -82,7 +82,8 @@ class ModelDistanceCaster:
             p["faces"] = type(p["faces"])(faces.astype(np.uint32).ravel())
             p.update()
             scene = mi.load_dict({"type": "scene", key: mesh})
-            self._models[int(obj_id)] = (scene, shape_table(scene, {key: 0}, self._jit), verts, _enclosing_vertices(verts))
+            self._models[int(obj_id)] = (scene, shape_table(scene, {key: 0}, self._jit), verts,
+                                         _enclosing_vertices(verts))
 
     def distance(self, obj_id: int, R_m2c: np.ndarray, t_m2c_mm: np.ndarray, K: np.ndarray,
                  width: int, height: int) -> ModelDistance:
@@ -98,13 +99,13 @@ class ModelDistanceCaster:
         if int(obj_id) not in self._models:
             raise LightlabError("no model for this object", where=f"obj_id {obj_id}",
                                 expected="one of " + ", ".join(map(str, sorted(self._models))), found=str(obj_id))
-        scene, table, verts, hull = self._models[int(obj_id)]
+        scene, table, verts, poly = self._models[int(obj_id)]
         set_variant(self.variant)  # another renderer in this process may have switched it
         poses = [(np.asarray(R, dtype=np.float64).reshape(3, 3), np.asarray(t, dtype=np.float64).reshape(3),
                   np.asarray(K, dtype=np.float64).reshape(3, 3)) for R, t, K in poses]
         # The projected box of the vertices (any length unit: only R x + t and a projection), and
-        # per row of it the span that the projected convex hull can cover (rays outside miss).
-        wins, spans = _windows(verts, poses, width, height, hull=hull if self._jit else None) if poses else ([], [])
+        # per row of it the span that the enclosing polytope can cover (rays outside miss).
+        wins, spans = _windows(verts, poses, width, height, poly=poly if self._jit else None) if poses else ([], [])
         cams = [(win, R, t, K) for win, (R, t, K) in zip(wins, poses) if win is not None]
         ray_t = self._cast_many(scene, table, cams, [sp for win, sp in zip(wins, spans) if win is not None])
         out, pos = [], 0
@@ -161,16 +162,17 @@ class ModelDistanceCaster:
         return np.where(np.isfinite(t) & (t > 0), t, np.inf)
 
 
-#: Directions of the half-planes that bound a projected hull (offset half a step: none is vertical).
+#: Directions of the half-planes that bound a projected polytope (offset half a step: none is vertical).
 _SPAN_DIRS = 2.0 * np.pi * (np.arange(32) + 0.5) / 32
 
 
 def _enclosing_vertices(verts: np.ndarray, n_dirs: int = 64) -> np.ndarray | None:
     """Vertices (M, 3) of a convex polytope that holds ``verts``: the intersection of the
     half-spaces ``n . x <= max(n . verts)`` over ``n_dirs`` directions spread on the sphere and
-    the model's and its principal axes both ways (so its projection holds the model's, in any pose with the polytope in front of the
-    camera); a few dozen points however fine the mesh. None when Qhull cannot build it (a flat
-    model): its windows are then cast whole."""
+    the model's and its principal axes both ways, so its projection holds the model's in any
+    pose with the polytope in front of the camera; ~140 points however fine the mesh (the
+    study's four models). None when Qhull cannot build it (a flat model): its windows are then
+    cast whole."""
     from scipy.spatial import HalfspaceIntersection, QhullError  # scipy: a core dependency, loaded only here
 
     i = np.arange(n_dirs) + 0.5
@@ -189,12 +191,12 @@ def _enclosing_vertices(verts: np.ndarray, n_dirs: int = 64) -> np.ndarray | Non
 
 
 def _windows(verts: np.ndarray, poses, width: int, height: int, pad_px: int = 1,
-             hull: np.ndarray | None = None) -> tuple[list, list]:
+             poly: np.ndarray | None = None) -> tuple[list, list]:
     """:func:`frames.projected_bbox_px` of ``verts`` for every ``(R, t, K)`` of ``poses`` (any
     length unit), projected together: one matrix product per chunk of poses. A window may
     differ from the one-pose product's by rounding; both hold every hit (1 px pad).
 
-    With ``hull`` (the vertices (M, 3) of a convex polytope holding the model,
+    With ``poly`` (the vertices (M, 3) of a convex polytope holding the model,
     :func:`_enclosing_vertices`), the box is that of the polytope's projection instead (a few
     dozen points to project, and a box at most as tight), and per pose also the columns each
     window row can hit, ``(lo, hi)`` (int arrays, one per row: lo <= u < hi): the row's extent
@@ -203,7 +205,7 @@ def _windows(verts: np.ndarray, poses, width: int, height: int, pad_px: int = 1,
     or behind the camera gets the whole image and no spans (None). Returns ``(windows, spans)``."""
     wins: list = []
     spans: list = []
-    pts = verts if hull is None else hull
+    pts = verts if poly is None else poly
     vt = np.ascontiguousarray(pts.T)
     step = max(1, (1 << 22) // (3 * len(pts)))  # ~32 MB of float64 per chunk
     dirs = np.stack([np.cos(_SPAN_DIRS), np.sin(_SPAN_DIRS)])  # (2, 32)
@@ -224,7 +226,7 @@ def _windows(verts: np.ndarray, poses, width: int, height: int, pad_px: int = 1,
         u1 = np.minimum(np.ceil(u.max(axis=1)).astype(np.int64) + pad_px + 1, width)
         v0 = np.maximum(np.floor(v.min(axis=1)).astype(np.int64) - pad_px, 0)
         v1 = np.minimum(np.ceil(v.max(axis=1)).astype(np.int64) + pad_px + 1, height)
-        if hull is not None:
+        if poly is not None:
             # support of the projected polytope along each direction (P, 32); per image row,
             # u cos + v sin <= h bounds u above where cos > 0 and below where cos < 0: (P, height)
             # in sub-chunks of 256 poses (~32 MB at 480 rows)
@@ -248,7 +250,7 @@ def _windows(verts: np.ndarray, poses, width: int, height: int, pad_px: int = 1,
                 spans.append(None)
                 continue
             wins.append(w)
-            spans.append(None if hull is None else (lo_all[i, w[2]:w[3]], hi_all[i, w[2]:w[3]]))
+            spans.append(None if poly is None else (lo_all[i, w[2]:w[3]], hi_all[i, w[2]:w[3]]))
     return wins, spans
 
 
