@@ -236,15 +236,28 @@ class SceneSpec:
     # position. None: every view sees ``instances`` (a planned scene).
     view_instances: tuple[tuple[Instance, ...], ...] | None = None
     view_probe_positions_m: tuple[np.ndarray, ...] | None = None
+    # Lights drawn per view relative to the camera (``azimuth_from_camera_deg``,
+    # lightlab.plan.view_lights): each view's lights. None: every view sees ``lights``.
+    view_lights: tuple[tuple[LightSpec, ...], ...] | None = None
+
+    @property
+    def per_view(self) -> bool:
+        """Whether each view renders a scene of its own (its own objects or its own lights)."""
+        return self.view_instances is not None or self.view_lights is not None
 
     def view_scene(self, k: int) -> "SceneSpec":
-        """The scene view ``k`` renders: this scene itself, or for a replayed scene one holding
-        view ``k`` alone with its own objects and probe position."""
-        if self.view_instances is None:
+        """The scene view ``k`` renders: this scene itself, or, for a replayed scene or one with
+        lights relative to the camera, one holding view ``k`` alone with its own objects and
+        probe position, or its own lights."""
+        if not self.per_view:
             return self
-        return replace(self, instances=self.view_instances[k], views=(self.views[k],),
-                                   probe_position_m=self.view_probe_positions_m[k], view_instances=None,
-                                   view_probe_positions_m=None)
+        out = replace(self, views=(self.views[k],), view_instances=None, view_probe_positions_m=None,
+                      view_lights=None)
+        if self.view_instances is not None:
+            out = replace(out, instances=self.view_instances[k], probe_position_m=self.view_probe_positions_m[k])
+        if self.view_lights is not None:
+            out = replace(out, lights=self.view_lights[k])
+        return out
 
     @property
     def annotated(self) -> tuple[Instance, ...]:

@@ -22,6 +22,7 @@ from lightlab.errors import CalibrationError, Problem
 from lightlab.lighting import photometry as ph
 from lightlab.lighting.conditions import level_mix
 from lightlab.plan.seeding import level_noise_rng, prnu_rng
+from lightlab.plan.view_lights import azimuth_from_camera_deg
 from lightlab.types import CameraCondition, DatasetPlan, LightLevel, SceneSpec, SensorSettings, ViewSpec
 
 
@@ -94,13 +95,15 @@ def _calibrated_scales(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, leve
     return mix, err_ev
 
 
-def condition_record(plan: DatasetPlan, scene: SceneSpec, mix) -> dict:
+def condition_record(plan: DatasetPlan, scene: SceneSpec, mix, view: ViewSpec | None = None) -> dict:
     """The ``lighting_condition`` block of ``scene_light.json``: the ladder, the level's
     condition in words, the groups that are on (share of the lux at the objects, role,
     emitter type, CCT in K, area size in m, sun disc in deg), the direct-to-ambient ratio
-    (stops; None without ambient or without direct light) and the sun's elevation (deg)."""
+    (stops; None without ambient or without direct light), the sun's elevation (deg) and,
+    with ``view``, the sun's azimuth from the camera's viewing direction (deg, 0 = against
+    the light, +-180 = from behind the camera)."""
     lights_of = {g: [light for light in scene.lights if light.group == g] for g in scene.light_groups}
-    groups, sun_elev = {}, None
+    groups, sun_elev, sun_az = {}, None, None
     for g, m in mix.groups.items():
         if m.share <= 0:
             continue
@@ -115,11 +118,14 @@ def condition_record(plan: DatasetPlan, scene: SceneSpec, mix) -> dict:
                 entry["sun_aperture_deg"] = first.sun_aperture_deg
             if part != "sky" or sun_elev is None:
                 sun_elev = first.sun_elevation_deg
+                if view is not None:
+                    sun_az = round(azimuth_from_camera_deg(first.sun_direction, view.R_w2c), 3)
         if m.rgb_gain is not None:
             entry["rgb_gain"] = list(m.rgb_gain)
         groups[g] = entry
     return {"ladder": plan.lighting.ladder, "level": mix.level.name, "description": mix.level.description,
-            "groups": groups, "direct_to_ambient_stops": mix.direct_to_ambient_stops, "sun_elevation_deg": sun_elev}
+            "groups": groups, "direct_to_ambient_stops": mix.direct_to_ambient_stops, "sun_elevation_deg": sun_elev,
+            "sun_azimuth_from_camera_deg": sun_az}
 
 
 def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: Mapping[str, np.ndarray],
@@ -157,7 +163,7 @@ def develop_levels(plan: DatasetPlan, scene: SceneSpec, view: ViewSpec, images: 
             scales, achieved, gains = mix.scales, mix.achieved_lux, mix.rgb_gains or None
             target_lux = level.illuminance_lux
             if lighting.level_lighting or lighting.ladder:
-                condition_block = condition_record(plan, scene, mix)
+                condition_block = condition_record(plan, scene, mix, view)
         else:
             scales = {g: 1.0 for g in scene.light_groups}
             achieved = float(sum(check_lux.values()))

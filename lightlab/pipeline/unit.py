@@ -254,6 +254,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     result = UnitResult(unit_id=scene.unit_id, n_views=len(scene.views), n_images=0)
     t0 = time.perf_counter()
     replayed = scene.view_instances is not None  # each view its own objects: one renderer per view
+    per_view = scene.per_view  # its own objects or its own lights (azimuth_from_camera_deg): one renderer per view
     renderer = SceneRenderer(scene.view_scene(0), plan.render, variant, plan.width, plan.height)
     renderer_view = 0
     timings["scene_build"] += time.perf_counter() - t0
@@ -292,13 +293,14 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     aux_only_s = 0.0  # the denoiser's albedo/normal AOV renders (inside "denoise")
     for k in range(restored, len(scene.views)):
         view, vscene = scene.views[k], scene.view_scene(k)
-        if replayed and k != renderer_view:
+        if per_view and k != renderer_view:
             render_only_s += float(renderer.timings().get("render", {}).get("seconds", 0.0))
             aux_only_s += float(renderer.timings().get("aux", {}).get("seconds", 0.0))
             t0 = time.perf_counter()
+            # the object-free probe scenes carry over only where the lights stay (a replayed scene)
             renderer, renderer_view = SceneRenderer(vscene, plan.render, variant, plan.width, plan.height,
-                                                    probe_from=renderer), k
-            if ir_renderer is not None:  # the sensor's IR scene follows the replayed image's objects
+                                                    probe_from=renderer if scene.view_lights is None else None), k
+            if ir_renderer is not None:  # the sensor's IR scene follows the view's objects and lights
                 ir_renderer = IRRenderer(vscene, plan.render, renderer.variant, plan.width, plan.height, plan.depth,
                                          float(view.K[0, 0]))
             timings["scene_build"] += time.perf_counter() - t0
@@ -315,7 +317,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
         # do not depend on timing.
         if pending is not None:
             pending.result()
-        pending = output_pool.submit(_develop_and_write, dataclasses.replace(out, scene=vscene) if replayed else out,
+        pending = output_pool.submit(_develop_and_write, dataclasses.replace(out, scene=vscene) if per_view else out,
                                      view, vi, gt_poses)
     if pending is not None:
         pending.result()

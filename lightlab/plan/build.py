@@ -8,6 +8,7 @@ inconsistent lighting. Each error names the recipe file and the YAML path.
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import functools
 import warnings
@@ -32,6 +33,7 @@ from lightlab.plan.placement import place_objects, stable_poses
 from lightlab.plan.replay import plan_replay
 from lightlab.plan.seeding import draw_seed, draw_uniform, unit_rng
 from lightlab.plan.users_objects import _load_object, _material, _suggest, load_objects
+from lightlab.plan.view_lights import draw_view_offsets, relative_lights, view_lights
 from lightlab.plan.views import sample_views, shell_direction
 from lightlab.recipe.load import load_recipe, recipe_line_index, validate_recipe_mapping, yaml_path
 from lightlab.recipe.schema import ABSOLUTE_STRENGTH_KEY, LightConfig, Recipe
@@ -237,13 +239,16 @@ _LIGHT_BUILDERS = {"envmap": _envmap_light, "sunsky": _sunsky_light, "sun": _dir
 
 
 def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.random.Generator, absolute: bool,
-                      resolved: dict, lighting: T.LightingPlan | None = None) -> tuple[T.LightSpec, ...]:
+                      resolved: dict, lighting: T.LightingPlan | None = None,
+                      azimuth_of: dict | None = None) -> tuple[T.LightSpec, ...]:
     """Every light of the recipe for one scene, placed around ``target_m`` (m) with draws
     from the unit's ``rng``; ``resolved`` caches file look-ups across scenes. With per-level
     lighting (``lighting``, the plan's; None: every recipe group as it is),
     the groups no level uses are drawn but not kept, the derived groups (a level's
     geometry) follow, and groups coloured per level are rendered white
-    (:func:`lightlab.plan.conditions.scene_light_configs`)."""
+    (:func:`lightlab.plan.conditions.scene_light_configs`). ``azimuth_of``: {(recipe group,
+    light index): azimuth in deg} replacing the drawn azimuth (a light relative to the camera,
+    :mod:`lightlab.plan.view_lights`; the draw is still made, so the stream is the same)."""
     lights, towards_of = [], {}
     for rname, gname, i, lc, emit, white in scene_light_configs(recipe, lighting):
         loc = ("lighting", "groups", gname, "lights", i)
@@ -254,6 +259,8 @@ def _lights_for_scene(ctx: _Ctx, recipe: Recipe, target_m: np.ndarray, rng: np.r
         dist = draw_uniform(rng, lc.distance_m)
         elev = draw_uniform(rng, lc.elevation_deg)
         azim = draw_uniform(rng, lc.azimuth_deg)
+        if azimuth_of and (gname, i) in azimuth_of:
+            azim = azimuth_of[(gname, i)]
         towards = shell_direction(elev, azim)
         if lc.direction_of is not None:  # e.g. a sky that follows its sun (drawn earlier)
             towards = towards_of.get(lc.direction_of, towards)
@@ -426,6 +433,7 @@ class ScenePlanner:
                 c = 0.5 * (v.min(0) + v.max(0))
                 centres.append(inst.R_m2w @ c + inst.t_m2w_m)
         target = np.mean(centres, axis=0)
+        rng_lights = copy.deepcopy(rng)  # the lights' draws, replayed per view for lights relative to the camera
         lights = _lights_for_scene(ctx, recipe, target, rng, self.absolute, self.resolved_files, lighting=self.lighting)
         vc = recipe.camera.views
         with ctx.located(("camera", "views"), key_is_field=True):
@@ -439,8 +447,13 @@ class ScenePlanner:
                                     t_w2c_m=plan_rounded(t_w2c), render_seed=draw_seed(rng),
                                     noise_seed=draw_seed(rng)))
         support = scene_support(self.table, recipe.scene.table, rng)  # after every other draw of the scene
+        offsets = draw_view_offsets(recipe, views, rng)  # none (no draw) unless a light is relative to the camera
+        per_view = view_lights(recipe, views, offsets, lambda az: _lights_for_scene(
+            ctx, recipe, target, copy.deepcopy(rng_lights), self.absolute, self.resolved_files,
+            lighting=self.lighting, azimuth_of=az))
         scene = T.SceneSpec(split=split, scene_id=scene_id, instances=tuple(instances), support=support,
-                            lights=lights, views=tuple(views), probe_position_m=target)
+                            lights=per_view[0] if per_view else lights, views=tuple(views), probe_position_m=target,
+                            view_lights=per_view)
         if check:
             _check_depth_range(ctx, recipe, [scene])
         return scene
@@ -502,6 +515,11 @@ def build_plan(recipe: Recipe, recipe_path: str, recipe_given: dict | None = Non
         table = T.SupportSpec(size_m=recipe.scene.table.size_m,
                               material=_material(ctx, ("scene", "table", "material"), recipe.scene.table.material))
     if recipe.scene.replay_bop is not None:  # a BOP dataset's images, re-rendered (lightlab.plan.replay)
+        if relative_lights(recipe):
+            g, i, _ = relative_lights(recipe)[0]
+            raise ctx.error(("lighting", "groups", g, "lights", i, "azimuth_from_camera_deg"),
+                            "a replayed BOP scene keeps its lights per scene: azimuth_from_camera_deg is not "
+                            "supported with scene.replay_bop", expected="azimuth_deg")
         planner, units, models, K, (W, H) = plan_replay(ctx, recipe, table, lighting is None,
                                                         functools.partial(_lights_for_scene, lighting=lighting))
         return _dataset_plan(ctx, recipe, recipe_given, models, LazyScenes(planner, units), K, W, H, lighting)

@@ -131,6 +131,11 @@ def _overrides(ctx, loc, lc, gname: str, cfg) -> tuple[tuple[str, object], ...]:
         if field == "size_m" and types != {"area"}:
             raise ctx.error(loc + (field,), "size_m at a level applies to groups of area lights only",
                             found=", ".join(sorted(types)))
+        if field == "azimuth_deg" and any(light.azimuth_from_camera_deg is not None
+                                          for light in lc.groups[gname].lights):
+            raise ctx.error(loc + (field,), "this group's azimuth is drawn per view, relative to the camera "
+                            "(azimuth_from_camera_deg), so a level cannot set azimuth_deg",
+                            expected="no azimuth_deg for this group in lighting.levels", found=str(value))
         if field == "sun_aperture_deg" and types != {"sunsky"}:
             raise ctx.error(loc + (field,), "sun_aperture_deg at a level applies to sunsky groups only",
                             found=", ".join(sorted(types)))

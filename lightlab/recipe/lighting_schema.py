@@ -33,6 +33,10 @@ class LightConfig(_WithRanges):
         description="light elevation above the table plane in deg, drawn per scene ([min, max])")
     azimuth_deg: tuple[float, float] = Field((0.0, 360.0),
         description="light azimuth about world Z in deg, drawn per scene ([min, max])")
+    azimuth_from_camera_deg: tuple[float, float] | None = Field(None,
+        description="instead of azimuth_deg: the light's azimuth relative to each view's viewing direction in deg, "
+                    "drawn per view ([min, max]; 0 = straight ahead of the camera, i.e. against the light; "
+                    "180 = behind it). Its elevation stays drawn per scene")
     # strength when the recipe has no `levels` (absolute mode); with levels it is calibrated
     intensity_cd: float | None = Field(None, gt=0, description="point/spot on-axis intensity")
     irradiance_lux: float | None = Field(None, gt=0, description="sun/directional/projector (at 1 m)")
@@ -88,6 +92,17 @@ class LightConfig(_WithRanges):
             raise ValueError("`pattern` only applies to type projector")
         if self.type != "sunsky" and ("part" in self.model_fields_set or "sun_aperture_deg" in self.model_fields_set):
             raise ValueError(f"`part` and `sun_aperture_deg` only apply to type sunsky, not {self.type}")
+        if self.azimuth_from_camera_deg is not None:
+            if self.type == "envmap":
+                raise ValueError("`azimuth_from_camera_deg` does not apply to an envmap (it turns with `yaw_deg`)")
+            if "azimuth_deg" in self.model_fields_set:
+                raise ValueError("give `azimuth_deg` (per scene) or `azimuth_from_camera_deg` (per view), not both")
+            if self.direction_of is not None:
+                raise ValueError("a light with `direction_of` follows that group's direction: "
+                                 "give it no `azimuth_from_camera_deg`")
+            lo, hi = self.azimuth_from_camera_deg
+            if hi - lo > 360:
+                raise ValueError(f"azimuth_from_camera_deg spans at most 360 deg, found [{lo}, {hi}]")
         if self.cct_k is not None:
             lo, hi = self.cct_k
             if lo > hi or lo < 1667 or hi > 25000:

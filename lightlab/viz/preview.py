@@ -50,7 +50,7 @@ def preview_figure(recipe_path: str, views: int = 3, spp: int = 8, width: int = 
     ``(fig, dpi)`` as :func:`lightlab.viz.grid.grid_figure`."""
     plan = plan_from_file(recipe_path, dict(overrides or {}, **{"render.spp": spp}), allow_external_paths)
     scene = plan.scenes[0]
-    if scene.view_instances is not None:  # a replayed BOP scene: each image its own objects; show the first
+    if scene.per_view:  # each image its own objects (a replayed BOP scene) or lights (relative to the camera): the first
         scene, views = scene.view_scene(0), 1
     vs = [scale_view(v, width) for v in scene.views[:views]]
     scene = dataclasses.replace(scene, views=tuple(vs))
