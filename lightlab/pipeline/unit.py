@@ -31,7 +31,7 @@ from lightlab.camera.exposure import Exposure
 from lightlab.plan.conditions import probe_weights
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
-from lightlab.rendering.ir import IRRenderer
+from lightlab.rendering.ir import IRRenderer, ir_scene_spec
 from lightlab.rendering.scene import SceneRenderer
 
 
@@ -293,6 +293,9 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     aux_only_s = 0.0  # the denoiser's albedo/normal AOV renders (inside "denoise")
     for k in range(restored, len(scene.views)):
         view, vscene = scene.views[k], scene.view_scene(k)
+        if per_view and k != renderer_view and not replayed and renderer.set_view_lights(vscene.lights) and (
+                ir_renderer is None or ir_renderer.set_view_lights(ir_scene_spec(vscene, plan.depth).lights)):
+            renderer_view = k  # only the suns turned (lights relative to the camera): no new renderer
         if per_view and k != renderer_view:
             render_only_s += float(renderer.timings().get("render", {}).get("seconds", 0.0))
             aux_only_s += float(renderer.timings().get("aux", {}).get("seconds", 0.0))

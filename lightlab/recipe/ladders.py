@@ -2,7 +2,8 @@
 and levels, as the recipe keys they stand for.
 
 - ``conditions``: L1..L5 are five real lighting conditions (a night interior with one warm
-  lamp, a living room, an office, overcast daylight at a window, direct sun with sky), each
+  lamp, a living room, an office, overcast daylight at a window, direct sun with sky, against
+  the light: the sun ahead of each view's camera, ``azimuth_from_camera_deg``), each
   with its own sources, shares, colours and shadows, at 10 / 100 / 500 / 10 000 /
   100 000 lux on the horizontal plane at the objects. A camera cannot undo them: auto
   exposure removes a brightness factor, not the direct-to-ambient ratio, the sources' size,
@@ -39,8 +40,12 @@ _CONDITIONS = {
         # light bounced by a room's ceiling, walls and floor: the neutral, soft `overcast` map (bright
         # above, dim below), coloured per level
         "room": {"role": "ambient", "lights": [{"type": "envmap", "map": "overcast", "yaw_deg": [0, 360]}]},
-        # Mitsuba's Hosek-Wilkie sun (0.5358 deg disc: visible in mirrors) and its sky as two groups
+        # Mitsuba's Hosek-Wilkie sun (0.5358 deg disc: visible in mirrors) and its sky as two groups.
+        # Against the light: the sun's azimuth is drawn per view within 30 deg of the camera's
+        # viewing direction (the sun ahead of the camera, out of frame above it), the glare case of
+        # outdoor capture: the metal and glaze facing up mirror the sun, the faces seen are in shade.
         "sun": {"role": "key", "lights": [{"type": "sunsky", "part": "sun", "elevation_deg": [35, 65],
+                                           "azimuth_from_camera_deg": [-30, 30],
                                            "turbidity": 3.0, "ground_albedo": 0.2}]},
         "sky": {"role": "ambient", "lights": [{"type": "sunsky", "part": "sky", "direction_of": "sun",
                                                "turbidity": 3.0, "ground_albedo": 0.2}]},
@@ -55,7 +60,8 @@ _CONDITIONS = {
                "groups": {"ceiling": {"share": 0.7}, "room": {"share": 0.3, "cct_k": 4000}}},
         "L4": {"lux": _LUX["L4"], "description": "overcast daylight at a large window (6 500 K), soft",
                "groups": {"window": {"share": 0.7, "cct_k": 6500}, "room": {"share": 0.3, "cct_k": 6500}}},
-        "L5": {"lux": _LUX["L5"], "description": "direct sun (0.53 deg disc) with blue-sky fill, hard shadows",
+        "L5": {"lux": _LUX["L5"], "description": "direct sun (0.53 deg disc) against the light, blue-sky fill, "
+                                                 "hard shadows",
                "groups": {"sun": {"share": 0.8}, "sky": {"share": 0.2}}},
     },
     "reference": "L3",
@@ -74,7 +80,7 @@ _DECADE = {
 #: name -> {summary, probe_normal, lighting (the recipe keys)}
 LADDERS: dict[str, dict] = {
     "conditions": {"summary": "five real lighting conditions, L1 night lamp 10 lx, L2 living room 100 lx, L3 office "
-                              "500 lx (reference), L4 overcast window 10 klx, L5 direct sun 100 klx",
+                              "500 lx (reference), L4 overcast window 10 klx, L5 direct sun against the light 100 klx",
                    "probe_normal": "up", "lighting": _CONDITIONS},
     "decade": {"summary": "brightness only: one set-up (studio map + 4 000 K spot, key 3 stops over ambient) "
                           "scaled to 10 .. 100 000 lux",

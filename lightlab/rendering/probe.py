@@ -63,6 +63,10 @@ class GroupProbe:
         self._scenes = {k: v for k, v in self._scenes.items() if k[1]}
         return self
 
+    def scenes_of(self, group: str) -> list[tuple[tuple, tuple]]:
+        """(key, (scene, traverse params)) of ``group``'s cached probe scenes."""
+        return [(k, v) for k, v in self._scenes.items() if k[0] == group]
+
     def _scene(self, group: str, probe: ProbeSpec, offset_m: float, n_px: int, spp_px: int,
                disk_M: np.ndarray, meter_M: np.ndarray, moment: bool = False):
         """(scene, traverse params) of ``group``'s probe; ``moment`` wraps the integrator in

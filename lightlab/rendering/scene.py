@@ -265,6 +265,38 @@ class SceneRenderer:
         params.update()
         self._view_of[group] = key
 
+    def set_view_lights(self, lights) -> bool:
+        """Turn this renderer's sunsky emitters to the directions of ``lights`` (a view's lights
+        drawn relative to the camera, :mod:`lightlab.plan.view_lights`), in every group scene and
+        probe scene, through Mitsuba's parameters (opaque, so no kernel is compiled per view).
+        False, changing nothing, where ``lights`` differ otherwise (the caller builds a new
+        renderer)."""
+        old = self.spec.lights
+        if len(lights) != len(old):
+            return False
+        changed = []
+        for i, (a, b) in enumerate(zip(old, lights)):
+            if a == b:
+                continue
+            if a.type != "sunsky" or dataclasses.replace(a, sun_direction=b.sun_direction) != b:
+                return False
+            changed.append((i, b))
+        for i, light in changed:
+            key = f"{safe_id(f'light_{i}_{light.name}')}.sun_direction"
+            d = frames.unit_vector(light.sun_direction, f"scene {self.spec.unit_id} light {light.name}")
+            tables = [self._group_params[light.group]] if light.group in self._group_params else []
+            probe = getattr(self, "_probe", None)  # (an IR renderer has none)
+            if probe is not None:
+                tables += [params for _, (_, params) in probe.scenes_of(light.group)]
+            for params in tables:
+                value = type(params[key])(d.tolist())
+                if self._jit:
+                    dr.make_opaque(value)
+                params[key] = value
+                params.update()
+        self.spec = dataclasses.replace(self.spec, lights=tuple(lights))
+        return True
+
     def render_group(self, view: ViewSpec, group: str, spp: int | None = None) -> np.ndarray:
         """Linear RGB radiance (H, W, 3) float32 in cd/m^2-scaled units of ``group`` at unit
         scale, seeded with ``view.render_seed`` (the same for every group of a view)."""
