@@ -19,6 +19,14 @@ def _plan(tmp_path, recipe):
     return plan_from_file(write_recipe(tmp_path, recipe))
 
 
+def test_shipped_ladder_l5_is_the_sun_against_the_light():
+    from lightlab.recipe.ladders import ladder_lighting
+
+    sun = ladder_lighting("conditions")["groups"]["sun"]["lights"][0]
+    assert sun["azimuth_from_camera_deg"] == [-30, 30] and "azimuth_deg" not in sun
+    assert "against the light" in ladder_lighting("conditions")["levels"]["L5"]["description"]
+
+
 def _sun_lighting(offset=(-30.0, 30.0), levels=("L3", "L5")):
     from lightlab.recipe.ladders import ladder_lighting
 
@@ -67,8 +75,10 @@ def test_plan_draws_the_sun_per_view_relative_to_the_camera(tmp_path):
         assert scene.lights == scene.view_lights[0]
     # a recipe without the option plans as before: no per-view lights, the same draws
     (tmp_path / "plain").mkdir()
+    lighting = ladder_lighting("conditions")
+    lighting["groups"]["sun"]["lights"][0].pop("azimuth_from_camera_deg")
     plain = _plan(tmp_path / "plain",
-                  tiny_recipe(lighting=ladder_lighting("conditions"), **{"probe.tolerance_ev": DELETE,
+                  tiny_recipe(lighting=lighting, **{"probe.tolerance_ev": DELETE,
                               "splits.test": {"scenes": 2, "images_per_scene": 4}}))
     for a, b in zip(plain.scenes, plan.scenes):
         assert a.view_lights is None and a.view_scene(0) is a
@@ -106,18 +116,27 @@ def test_azimuth_from_camera_recipe_errors(tmp_path):
         assert words in text and "recipe.yaml" in text and "lighting." in text, (words, text)
 
 
-def test_render_sun_per_view_levels_paired(tmp_path):
+def test_render_sun_per_view_levels_paired(tmp_path, monkeypatch):
     """Rendered for real: every level within 0.05 EV, scene_gt the same at every level, and each
     image records the sun ahead of its own camera, within the range (so each view rendered and
-    developed with its own lights)."""
+    developed with its own lights). Turning the suns through Mitsuba's parameters gives the
+    bytes a new renderer per view gives."""
     from lightlab.cli import main
+    from lightlab.rendering.scene import SceneRenderer
 
     recipe = tiny_recipe(lighting=_sun_lighting((-15.0, 15.0)),
                          **{"probe.tolerance_ev": DELETE, "splits.test": {"scenes": 1, "images_per_scene": 2},
                             "camera.sensor": {"noise": False}, "probe.spp": 2048, "probe.normal": "up",
-                            "camera.exposure": {"mode": "auto"}})
+                            "camera.exposure": {"mode": "auto"}, "output.write_exr": True})
+    path = write_recipe(tmp_path, recipe)
     out = tmp_path / "ds"
-    assert main(["render", str(write_recipe(tmp_path, recipe)), "--out", str(out), "--quiet"]) == 0
+    assert main(["render", str(path), "--out", str(out), "--quiet"]) == 0
+    monkeypatch.setattr(SceneRenderer, "set_view_lights", lambda self, lights: False)  # a renderer per view
+    assert main(["render", str(path), "--out", str(tmp_path / "rebuilt"), "--quiet"]) == 0
+    for lv in ("L3", "L5"):
+        for name in ("hdr/000001.exr", "rgb/000001.png"):
+            assert filecmp.cmp(out / f"test_{lv}" / "000000" / name,
+                               tmp_path / "rebuilt" / f"test_{lv}" / "000000" / name, shallow=False), (lv, name)
     ref = out / "test_L3" / "000000"
     rec5 = read_json(out / "test_L5" / "000000" / "scene_light.json")
     for lv in ("L3", "L5"):
