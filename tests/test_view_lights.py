@@ -130,7 +130,15 @@ def test_render_sun_per_view_levels_paired(tmp_path, monkeypatch):
                             "camera.exposure": {"mode": "auto"}, "output.write_exr": True})
     path = write_recipe(tmp_path, recipe)
     out = tmp_path / "ds"
+    turned, original = [], SceneRenderer.set_view_lights
+
+    def spy(self, lights):
+        turned.append(original(self, lights))
+        return turned[-1]
+
+    monkeypatch.setattr(SceneRenderer, "set_view_lights", spy)
     assert main(["render", str(path), "--out", str(out), "--quiet"]) == 0
+    assert turned == [True]  # view 1's sun was turned in view 0's renderer
     monkeypatch.setattr(SceneRenderer, "set_view_lights", lambda self, lights: False)  # a renderer per view
     assert main(["render", str(path), "--out", str(tmp_path / "rebuilt"), "--quiet"]) == 0
     for lv in ("L3", "L5"):

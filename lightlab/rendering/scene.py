@@ -54,6 +54,23 @@ class _Timer:
         self.counts[stage] = self.counts.get(stage, 0) + 1
 
 
+def _same_light(a, b, ignore: tuple[str, ...] = ()) -> bool:
+    """Whether lights ``a`` and ``b`` (frozen dataclasses compared by identity) have the same
+    type and field values, but for the fields in ``ignore``."""
+    if type(a) is not type(b):
+        return False
+    for f in dataclasses.fields(a):
+        if f.name in ignore:
+            continue
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, (tuple, list, np.ndarray)) or isinstance(y, (tuple, list, np.ndarray)):
+            if np.shape(x) != np.shape(y) or not np.array_equal(np.asarray(x), np.asarray(y)):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
 class SceneRenderer:
     """Renders one :class:`SceneSpec`: light groups per view, ray-cast GT and the probe.
 
@@ -276,11 +293,10 @@ class SceneRenderer:
             return False
         changed = []
         for i, (a, b) in enumerate(zip(old, lights)):
-            if a == b:
-                continue
-            if a.type != "sunsky" or dataclasses.replace(a, sun_direction=b.sun_direction) != b:
+            if not _same_light(a, b, ignore=("sun_direction",)):
                 return False
-            changed.append((i, b))
+            if not _same_light(a, b):
+                changed.append((i, b))
         for i, light in changed:
             key = f"{safe_id(f'light_{i}_{light.name}')}.sun_direction"
             d = frames.unit_vector(light.sun_direction, f"scene {self.spec.unit_id} light {light.name}")
