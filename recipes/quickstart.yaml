@@ -29,7 +29,8 @@ camera:
 lighting:
   # five real lighting conditions (docs/light-conditions.md): L1 night interior, one warm lamp, 10 lx;
   # L2 living room, 100 lx; L3 office, 500 lx (reference); L4 overcast window, 10 klx; L5 direct sun
-  # against the light (within 30 deg of each view's direction) with blue-sky fill, 100 klx. `lightlab objects --ladder conditions` prints it to copy and edit;
+  # against the light (within 30 deg of each view's direction) with blue-sky fill, 100 klx.
+  # `lightlab objects --ladder conditions` prints it to copy and edit;
   # `ladder: decade` (recipes/light_sweep.yaml) is the brightness-only control.
   ladder: conditions
 render: {variant: auto, spp: 32, max_depth: 8, denoise: oidn}    # OIDN per light group, before mixing
