@@ -157,3 +157,22 @@ def test_render_sun_per_view_levels_paired(tmp_path, monkeypatch):
     assert all(-15.0 - 1e-3 <= a <= 15.0 + 1e-3 for a in az), az
     assert not math.isclose(az[0], az[1], abs_tol=1e-3)
     assert read_json(ref / "scene_light.json")["0"]["lighting_condition"]["sun_azimuth_from_camera_deg"] is None
+
+
+def test_preview_shows_every_view_with_its_own_sun(tmp_path, monkeypatch):
+    from lightlab.rendering.scene import SceneRenderer
+    from lightlab.viz.preview import preview_figure
+    from tests.test_preview import _tile_grid
+
+    turned, original = [], SceneRenderer.set_view_lights
+
+    def spy(self, lights):
+        turned.append(original(self, lights))
+        return turned[-1]
+
+    monkeypatch.setattr(SceneRenderer, "set_view_lights", spy)
+    recipe = write_recipe(tmp_path, tiny_recipe(lighting=_sun_lighting(), **{"probe.tolerance_ev": DELETE,
+                                                                               "probe.normal": "up"}))
+    fig, _ = preview_figure(str(recipe), views=2, spp=2, width=48)
+    assert sorted(_tile_grid(fig)) == [(r, c) for r in range(2) for c in range(2)]  # L3, L5 x 2 views
+    assert turned == [True, True]  # view 0 (no change) and view 1 turned in the same renderer

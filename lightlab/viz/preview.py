@@ -50,10 +50,11 @@ def preview_figure(recipe_path: str, views: int = 3, spp: int = 8, width: int = 
     ``(fig, dpi)`` as :func:`lightlab.viz.grid.grid_figure`."""
     plan = plan_from_file(recipe_path, dict(overrides or {}, **{"render.spp": spp}), allow_external_paths)
     scene = plan.scenes[0]
-    if scene.per_view:  # each image its own objects (a replayed BOP scene) or lights (relative to the camera): the first
+    if scene.view_instances is not None:  # a replayed BOP scene: each image its own objects; show the first
         scene, views = scene.view_scene(0), 1
     vs = [scale_view(v, width) for v in scene.views[:views]]
-    scene = dataclasses.replace(scene, views=tuple(vs))
+    view_lights = scene.view_lights[:views] if scene.view_lights is not None else None  # suns relative to the camera
+    scene = dataclasses.replace(scene, views=tuple(vs), view_lights=view_lights)
     w, h = vs[0].width, vs[0].height
     plan = dataclasses.replace(plan, width=w, height=h, K=vs[0].K, scenes=(scene,),
                                probe=dataclasses.replace(plan.probe, spp=min(plan.probe.spp, 256)))
@@ -69,9 +70,12 @@ def preview_figure(recipe_path: str, views: int = 3, spp: int = 8, width: int = 
     nominal = {lv.name: lv.illuminance_lux for lv in plan.lighting.levels} if plan.lighting else {}
     tiles, captions = {}, {}
     for v, view in enumerate(vs):
-        vi = render_view_inputs(loose, scene, view, renderer)  # loose: the probe needs no extra rounds
-        for image in develop_levels(loose, scene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
-                                    exposures, {}):
+        vscene = scene.view_scene(v)
+        if vscene is not scene and not renderer.set_view_lights(vscene.lights):
+            renderer = SceneRenderer(vscene, plan.render, choice.variant, w, h)
+        vi = render_view_inputs(loose, vscene, view, renderer)  # loose: the probe needs no extra rounds
+        for image in develop_levels(loose, vscene, view, vi.images, vi.unit_lux, vi.check_lux, vi.masks_visib,
+                                    exposures, {}, unit_rgb=vi.unit_rgb, check_rgb=vi.check_rgb):
             r = levels.index(image.level.name if image.level else None)
             c = v * len(conditions) + [cond.name for cond in conditions].index(image.condition.name)
             tiles[(r, c)] = image.capture.rgb8
