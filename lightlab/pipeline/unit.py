@@ -32,7 +32,7 @@ from lightlab.camera.exposure import Exposure
 from lightlab.plan.conditions import probe_weights
 from lightlab.plan.geometry import pose_m2c
 from lightlab.plan.seeding import probe_seed
-from lightlab.rendering.ir import IRRenderer
+from lightlab.rendering.ir import IRRenderer, ir_scene_spec
 from lightlab.rendering.scene import SceneRenderer
 
 
@@ -255,6 +255,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     result = UnitResult(unit_id=scene.unit_id, n_views=len(scene.views), n_images=0)
     t0 = time.perf_counter()
     replayed = scene.view_instances is not None  # each view its own objects: one renderer per view
+    per_view = scene.per_view  # its own objects or its own lights (azimuth_from_camera_deg): one renderer per view
     renderer = SceneRenderer(scene.view_scene(0), plan.render, variant, plan.width, plan.height)
     renderer_view = 0
     timings["scene_build"] += time.perf_counter() - t0
@@ -294,13 +295,17 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     for k in range(restored, len(scene.views)):
         raise_if_interrupted()  # a Ctrl-C that a library swallowed stops here
         view, vscene = scene.views[k], scene.view_scene(k)
-        if replayed and k != renderer_view:
+        if per_view and k != renderer_view and not replayed and renderer.set_view_lights(vscene.lights) and (
+                ir_renderer is None or ir_renderer.set_view_lights(ir_scene_spec(vscene, plan.depth).lights)):
+            renderer_view = k  # only the suns turned (lights relative to the camera): no new renderer
+        if per_view and k != renderer_view:
             render_only_s += float(renderer.timings().get("render", {}).get("seconds", 0.0))
             aux_only_s += float(renderer.timings().get("aux", {}).get("seconds", 0.0))
             t0 = time.perf_counter()
+            # the object-free probe scenes carry over only where the lights stay (a replayed scene)
             renderer, renderer_view = SceneRenderer(vscene, plan.render, variant, plan.width, plan.height,
-                                                    probe_from=renderer), k
-            if ir_renderer is not None:  # the sensor's IR scene follows the replayed image's objects
+                                                    probe_from=renderer if scene.view_lights is None else None), k
+            if ir_renderer is not None:  # the sensor's IR scene follows the view's objects and lights
                 ir_renderer = IRRenderer(vscene, plan.render, renderer.variant, plan.width, plan.height, plan.depth,
                                          float(view.K[0, 0]))
             timings["scene_build"] += time.perf_counter() - t0
@@ -317,7 +322,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
         # do not depend on timing.
         if pending is not None:
             pending.result()
-        pending = output_pool.submit(_develop_and_write, dataclasses.replace(out, scene=vscene) if replayed else out,
+        pending = output_pool.submit(_develop_and_write, dataclasses.replace(out, scene=vscene) if per_view else out,
                                      view, vi, gt_poses)
     if pending is not None:
         pending.result()
