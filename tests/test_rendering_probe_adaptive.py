@@ -19,26 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _fake_probe(true_lux: dict, rel_sd: dict):
-    """Readers whose two readings are Gaussian around ``true_lux`` with relative sd
-    ``rel_sd`` per render, seeded by (group, seed) so they are deterministic; the moment
-    reader reports the true variance, as the moment integrator estimates it."""
+    """A moment reader whose two readings are Gaussian around ``true_lux`` with relative sd
+    ``rel_sd`` per render, seeded by (group, seed) so they are deterministic, and which
+    reports the true variance, as the moment integrator estimates it."""
     calls = []
-
-    def draw(group, seed):
-        rng = np.random.default_rng([seed, sum(map(ord, group))])
-        sd = rel_sd[group] * true_lux[group]
-        return [float(true_lux[group] + sd * rng.standard_normal()) for _ in range(2)], sd * sd
-
-    def plain(group, seed):
-        calls.append(("plain", group, seed))
-        return draw(group, seed)[0]
 
     def moment(group, seed):
         calls.append(("moment", group, seed))
-        means, var = draw(group, seed)
-        return means, [var, var]
+        rng = np.random.default_rng([seed, sum(map(ord, group))])
+        sd = rel_sd[group] * true_lux[group]
+        return [float(true_lux[group] + sd * rng.standard_normal()) for _ in range(2)], [sd * sd, sd * sd]
 
-    return plain, moment, calls
+    return moment, calls
 
 
 def test_sigma_formula_matches_first_order_error_propagation():
@@ -50,33 +42,40 @@ def test_sigma_formula_matches_first_order_error_propagation():
     assert sigma2 == pytest.approx(sigma) and contrib2["b"] == 0.0
 
 
-def test_precise_probe_keeps_its_first_readings_and_seed():
-    plain, moment, calls = _fake_probe({"amb": 100.0, "key": 800.0}, {"amb": 0.001, "key": 0.001})
+def test_precise_probe_takes_one_render_per_group_with_the_probe_seed():
+    moment, calls = _fake_probe({"amb": 100.0, "key": 800.0}, {"amb": 0.001, "key": 0.001})
     probe = ProbeSpec(spp=1024)
-    cal = calibrate_groups(plain, moment, ["amb", "key"], {"amb": 0.1, "key": 0.9}, probe, 0.05, 77, "test")
+    cal = calibrate_groups(moment, ["amb", "key"], {"amb": 0.1, "key": 0.9}, probe, 0.05, 77, "test")
     assert cal.sigma_ev <= cal.target_sigma_ev == pytest.approx(0.05 / probe.margin_sigma)
+    # round 0 is a moment render seeded with the probe seed itself: its readings and variance suffice
+    assert calls == [("moment", "amb", 77), ("moment", "key", 77)]
     for g in ("amb", "key"):
-        assert [cal.groups[g].unit_lux, cal.groups[g].check_lux] == plain(g, 77)  # round 0, unchanged
-        assert cal.groups[g].samples_per_reading == 1024 and cal.groups[g].renders == 2
-    assert ("moment", "key", probe_round_seed(77, 1)) in calls
+        assert [cal.groups[g].unit_lux, cal.groups[g].check_lux] == moment(g, 77)[0]
+        assert cal.groups[g].samples_per_reading == 1024 and cal.groups[g].renders == 1
+        se = 0.001 * {"amb": 100.0, "key": 800.0}[g]
+        assert cal.groups[g].unit_se_lux == pytest.approx(se, rel=1e-9)
+        assert cal.groups[g].check_se_lux == pytest.approx(se, rel=1e-9)
 
 
 def test_noisy_group_doubles_until_the_margin_and_only_that_group():
     # key 3 % per render at weight 0.9: sigma ~ 0.055 EV; to reach 0.01 EV it needs ~32 rounds
     true = {"amb": 100.0, "key": 1.0}
-    plain, moment, calls = _fake_probe(true, {"amb": 0.002, "key": 0.03})
+    moment, calls = _fake_probe(true, {"amb": 0.002, "key": 0.03})
     probe = ProbeSpec(spp=1024, spp_max=1024 * 64)
     w = {"amb": 0.1, "key": 0.9}
-    cal = calibrate_groups(plain, moment, ["amb", "key"], w, probe, 0.05, 5, "test")
+    cal = calibrate_groups(moment, ["amb", "key"], w, probe, 0.05, 5, "test")
     assert cal.sigma_ev <= cal.target_sigma_ev
     n_key = cal.groups["key"].samples_per_reading // 1024
     assert n_key in (16, 32, 64) and cal.groups["amb"].samples_per_reading == 1024
+    assert cal.groups["key"].renders == n_key and cal.groups["amb"].renders == 1
+    # the level's standard error is the per-render one over sqrt(rounds)
+    assert cal.groups["key"].unit_se_lux == pytest.approx(0.03 / math.sqrt(n_key), rel=1e-9)
     # the achieved level (as develop checks it) is well within tolerance
     achieved = sum(w[g] / cal.groups[g].unit_lux * cal.groups[g].check_lux for g in w)
     assert abs(math.log2(achieved)) < 0.05
     # deterministic: the same seeds again give the same result
-    plain2, moment2, _ = _fake_probe(true, {"amb": 0.002, "key": 0.03})
-    assert calibrate_groups(plain2, moment2, ["amb", "key"], w, probe, 0.05, 5, "test") == cal
+    moment2, _ = _fake_probe(true, {"amb": 0.002, "key": 0.03})
+    assert calibrate_groups(moment2, ["amb", "key"], w, probe, 0.05, 5, "test") == cal
     # every extra round has its own seed derived from the view's probe seed
     seeds = [s for kind, g, s in calls if g == "key"]
     assert len(set(seeds)) == len(seeds) == n_key
@@ -84,18 +83,18 @@ def test_noisy_group_doubles_until_the_margin_and_only_that_group():
 
 
 def test_cap_reached_names_the_group_and_the_fix():
-    plain, moment, _ = _fake_probe({"amb": 100.0, "key": 1.0}, {"amb": 0.002, "key": 0.2})
+    moment, _ = _fake_probe({"amb": 100.0, "key": 1.0}, {"amb": 0.002, "key": 0.2})
     probe = ProbeSpec(spp=1024, spp_max=4096)
     with pytest.raises(CalibrationError) as exc:
-        calibrate_groups(plain, moment, ["amb", "key"], {"amb": 0.1, "key": 0.9}, probe, 0.05, 5, "scene test/000001 view 1")
+        calibrate_groups(moment, ["amb", "key"], {"amb": 0.1, "key": 0.9}, probe, 0.05, 5, "scene test/000001 view 1")
     text = str(exc.value)
     assert "group 'key'" in text and "probe.spp_max" in text and "scene test/000001 view 1" in text
 
 
 def test_without_levels_nothing_is_enforced():
-    plain, moment, calls = _fake_probe({"a": 10.0}, {"a": 0.5})
-    cal = calibrate_groups(plain, moment, ["a"], None, ProbeSpec(spp=1024), 0.05, 1, "test")
-    assert cal.groups["a"].renders == 2 and cal.sigma_ev > cal.target_sigma_ev
+    moment, calls = _fake_probe({"a": 10.0}, {"a": 0.5})
+    cal = calibrate_groups(moment, ["a"], None, ProbeSpec(spp=1024), 0.05, 1, "test")
+    assert cal.groups["a"].renders == 1 and len(calls) == 1 and cal.sigma_ev > cal.target_sigma_ev
 
 
 @pytest.mark.slow

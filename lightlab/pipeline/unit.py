@@ -1,8 +1,9 @@
 """Render one work unit: one BOP scene, all its views, all light levels.
 
 Per view: ray-cast ground truth once, render each light group once at unit
-scale, probe each group at the object, then for every level mix the groups
-linearly, expose, run the sensor and write. Geometry is shared by every level,
+scale, probe each group at the object (once per scene where the probe faces up:
+:func:`probe_per_scene`), then for every level mix the groups linearly, expose,
+run the sensor and write. Geometry is shared by every level,
 so the levels are paired by construction.
 """
 
@@ -30,8 +31,9 @@ from lightlab.camera.develop import condition_exposures, develop_levels
 from lightlab.camera.exposure import Exposure
 from lightlab.plan.conditions import probe_weights
 from lightlab.plan.geometry import pose_m2c
-from lightlab.plan.seeding import probe_seed
+from lightlab.plan.seeding import probe_seed, scene_probe_seed
 from lightlab.rendering.ir import IRRenderer
+from lightlab.rendering.probe import ViewCalibration
 from lightlab.rendering.scene import SceneRenderer
 
 
@@ -122,13 +124,39 @@ def level_fractions(lighting: T.LightingPlan, groups) -> dict[str, float]:
     return probe_weights(lighting, groups)
 
 
+def probe_per_scene(plan: T.DatasetPlan, scene: T.SceneSpec) -> bool:
+    """Whether one probe serves every view of ``scene`` (a planned unit): the disk faces up
+    (``probe.normal: up``, as the ``conditions`` ladder sets it), and its position, the objects
+    and the lights are the scene's, so no reading depends on the view. A disk that faces the
+    camera, and a replayed BOP scene (objects and probe position per image), probe per view."""
+    return plan.probe.normal == "up" and scene.view_instances is None
+
+
+def calibrate_probe(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, renderer,
+                    scope: str = "view") -> ViewCalibration:
+    """The probe's calibration of ``view`` (``scope`` "view": seeded from the view) or of the
+    whole of ``scene`` (``scope`` "scene", see :func:`probe_per_scene`: seeded from the recipe
+    seed and the unit, so it is the same whichever view it is computed at)."""
+    if scope == "scene":
+        seed = scene_probe_seed(plan.seed, scene.split, scene.scene_id)
+    else:
+        seed = probe_seed(view.render_seed, view.im_id)
+    lighting = plan.lighting
+    weights = None if lighting is None else level_fractions(lighting, scene.light_groups)
+    return renderer.calibrate_probe(view, weights, plan.probe, scene.probe_position_m, seed,
+                                    lighting.tolerance_ev if lighting is not None else plan.probe.tolerance_ev,
+                                    scope)
+
+
 def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec, renderer,
-                       timings: dict | None = None, ir_renderer: IRRenderer | None = None) -> ViewInputs:
+                       timings: dict | None = None, ir_renderer: IRRenderer | None = None,
+                       calibration: ViewCalibration | None = None) -> ViewInputs:
     """Ray-cast ground truth, render each light group once, probe each group (two
     independent readings per render: calibrate with one, verify with the other, so the
     achieved level is measured, not echoed; sampled until their estimated Monte Carlo error
     is well inside the tolerance). ``timings`` accumulates seconds per stage; ``ir_renderer``
-    (with a depth sensor) renders the view's IR images too."""
+    (with a depth sensor) renders the view's IR images too; ``calibration``: the scene's probe
+    (:func:`probe_per_scene`), else the view is probed."""
     timings = timings if timings is not None else defaultdict(float)
     depth_scale = plan.output.depth_scale
     t = time.perf_counter()
@@ -145,13 +173,11 @@ def render_view_inputs(plan: T.DatasetPlan, scene: T.SceneSpec, view: T.ViewSpec
         t = time.perf_counter()
         images = renderer.denoise_groups(view, raw)  # linear HDR, per group, before mixing
         timings["denoise"] += time.perf_counter() - t
-    t = time.perf_counter()
-    seed = probe_seed(view.render_seed, view.im_id)
-    lighting = plan.lighting
-    weights = None if lighting is None else level_fractions(lighting, scene.light_groups)
-    cal = renderer.calibrate_probe(view, weights, plan.probe, scene.probe_position_m, seed,
-                                   lighting.tolerance_ev if lighting is not None else plan.probe.tolerance_ev)
-    timings["probe"] += time.perf_counter() - t
+    cal = calibration
+    if cal is None:
+        t = time.perf_counter()
+        cal = calibrate_probe(plan, scene, view, renderer)
+        timings["probe"] += time.perf_counter() - t
     ir = None
     if ir_renderer is not None:
         t = time.perf_counter()
@@ -290,6 +316,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     pending = None
     render_only_s = 0.0
     aux_only_s = 0.0  # the denoiser's albedo/normal AOV renders (inside "denoise")
+    scene_cal = None  # the scene's probe, where one serves every view (computed at the first view rendered)
     for k in range(restored, len(scene.views)):
         view, vscene = scene.views[k], scene.view_scene(k)
         if replayed and k != renderer_view:
@@ -302,7 +329,11 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
                 ir_renderer = IRRenderer(vscene, plan.render, renderer.variant, plan.width, plan.height, plan.depth,
                                          float(view.K[0, 0]))
             timings["scene_build"] += time.perf_counter() - t0
-        vi = render_view_inputs(plan, vscene, view, renderer, timings, ir_renderer)
+        if scene_cal is None and probe_per_scene(plan, scene):
+            t0 = time.perf_counter()
+            scene_cal = calibrate_probe(plan, scene, view, renderer, "scene")
+            timings["probe"] += time.perf_counter() - t0
+        vi = render_view_inputs(plan, vscene, view, renderer, timings, ir_renderer, scene_cal)
         result.depth_clipped_px += vi.depth_clipped_px
         gt_poses = []
         for inst in vscene.annotated:

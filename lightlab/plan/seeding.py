@@ -53,9 +53,16 @@ def probe_seed(render_seed: int, im_id: int) -> int:
     return int(np.random.SeedSequence([render_seed, im_id, _PROBE_SALT]).generate_state(1)[0])
 
 
+def scene_probe_seed(recipe_seed: int, split: str, scene_id: int) -> int:
+    """The calibration probe's sampler seed (< 2**32) for a whole scene (``probe.normal: up``:
+    one probe serves every view), from the recipe seed and the unit (split, scene id) alone."""
+    return int(np.random.SeedSequence([int(recipe_seed) % (2**63), zlib.crc32(split.encode()), int(scene_id),
+                                       _PROBE_SALT]).generate_state(1)[0])
+
+
 def probe_round_seed(probe_seed_value: int, round_index: int) -> int:
-    """Sampler seed (< 2**32) of the probe's extra render number ``round_index`` (>= 1) of a
-    view; round 0 uses the view's :func:`probe_seed` itself, so extra rounds never change it."""
+    """Sampler seed (< 2**32) of the probe's render number ``round_index`` of a view (or scene);
+    round 0 uses the probe seed itself, so extra rounds never change it."""
     if int(round_index) == 0:
         return int(probe_seed_value)
     return int(np.random.SeedSequence([int(probe_seed_value), int(round_index), _PROBE_ROUND_SALT]

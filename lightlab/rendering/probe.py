@@ -6,12 +6,13 @@ Probe scenes (support + disk + one group's emitters [+ objects]) are built once 
 renderer, group and probe setting; per view only their transforms change, through
 ``mi.traverse`` with opaque values, so one set of kernels serves every view.
 
-The probe measures its own Monte Carlo error (:func:`calibrate_groups`): besides the plain
-render (round 0), it renders rounds through Mitsuba's ``moment`` integrator, whose per-pixel
-second moment gives the variance of every reading exactly (spatial variation over the disk,
-e.g. a projector stripe edge, does not inflate it, unlike the spread between pixel subsets).
-It keeps adding rounds, doubling the samples of the groups that dominate the error, until the
-estimated error of the achieved level is a chosen fraction of the tolerance, or the cap.
+The probe measures its own Monte Carlo error (:func:`calibrate_groups`): every round, the
+first included, renders through Mitsuba's ``moment`` integrator, whose per-pixel second moment
+gives the variance of every reading exactly (spatial variation over the disk, e.g. a projector
+stripe edge, does not inflate it, unlike the spread between pixel subsets), so a group that is
+precise enough needs one render. It keeps adding rounds, doubling the samples of the groups
+that dominate the error, until the estimated error of the achieved level is a chosen fraction
+of the tolerance, or the cap.
 """
 
 from __future__ import annotations
@@ -148,13 +149,17 @@ class GroupProbe:
         return [float(math.pi * luminance_nit(img[owner == k].mean(axis=0))) for k in range(int(n_estimates))]
 
     def estimates_with_variance(self, camera_center_m: np.ndarray, group: str, probe: ProbeSpec, position_m,
-                                seed: int, n_estimates: int, where: str) -> tuple[list[float], list[float]]:
+                                seed: int, n_estimates: int, where: str, rgb_out: dict | None = None
+                                ) -> tuple[list[float], list[float]]:
         """As :meth:`estimates` (a statistically equivalent render through Mitsuba's ``moment``
         integrator), plus the Monte Carlo variance (lux^2) of each reading, from the per-pixel
         second moment of luminance: Var(mean) = sum_p s_p^2 / spp_px / N^2 over the N pixels of
-        an estimate, with s_p^2 = (m2 - m1^2) spp_px / (spp_px - 1) the sample variance in pixel p."""
+        an estimate, with s_p^2 = (m2 - m1^2) spp_px / (spp_px - 1) the sample variance in pixel p.
+        ``rgb_out[group]``: the reading per channel (lux, Rec.709) over the whole disk."""
         img, owner, spp_px, sc = self._render(camera_center_m, group, probe, position_m, seed, n_estimates,
                                               where, True)
+        if rgb_out is not None:
+            rgb_out[group] = tuple(float(math.pi * v) for v in img[..., :3].reshape(-1, 3).mean(axis=0))
         names = list(sc.integrator().aov_names())
         # channels: R, G, B, then the AOVs in aov_names() order
         y1 = img[..., 3 + names.index("nested.Y")]
@@ -197,7 +202,7 @@ class GroupCalibration:
 
 @dataclass(frozen=True)
 class ViewCalibration:
-    """The probe result of one view: per group, and the estimated 1-sigma Monte Carlo error
+    """The probe result of one view (or of a whole scene, ``scope``): per group, and the estimated 1-sigma Monte Carlo error
     (EV) of the achieved level as the develop step checks it (calibration vs check reading)."""
 
     groups: dict[str, GroupCalibration]
@@ -207,6 +212,9 @@ class ViewCalibration:
     # group -> the reading's colour (R, G, B) / its luminance, from the first probe render: the
     # readings per channel are unit_lux x chroma (a level that colours a group needs them)
     chroma: dict = dataclasses.field(default_factory=dict)
+    # "view": probed at this view (the disk faces its camera); "scene": probed once for the whole
+    # scene (the disk faces up, so the readings do not depend on the view) and shared by its views
+    scope: str = "view"
 
     def _rgb(self, lux: dict[str, float]) -> dict[str, tuple[float, float, float]]:
         return {g: tuple(float(v * c) for c in self.chroma[g]) for g, v in lux.items() if g in self.chroma}
@@ -231,7 +239,7 @@ class ViewCalibration:
 
     def record(self) -> dict:
         """The ``probe`` block of ``scene_light.json``."""
-        return {"sigma_ev": self.sigma_ev, "target_sigma_ev": self.target_sigma_ev,
+        return {"scope": self.scope, "sigma_ev": self.sigma_ev, "target_sigma_ev": self.target_sigma_ev,
                 "margin_sigma": self.margin_sigma,
                 "samples": int(sum(N_READINGS * c.samples_per_reading for c in self.groups.values())),
                 "groups": {g: c.record() for g, c in self.groups.items()}}
@@ -239,18 +247,16 @@ class ViewCalibration:
 
 @dataclass
 class _GroupState:
-    means: list[tuple[float, float]]  # per used round: (calibration, check) reading (lux)
-    variances: list[tuple[float, float]]  # per moment round: their MC variances (lux^2)
-    extra: tuple[float, float] | None  # the first moment round's readings, used from 2 rounds on
-    renders: int
+    means: list[tuple[float, float]]  # per round: (calibration, check) reading (lux)
+    variances: list[tuple[float, float]]  # per round: their MC variances (lux^2), from the moment render
 
     def n_used(self) -> int:
         return len(self.means)
 
     def estimate(self) -> tuple[float, float, float, float]:
-        """(calibration lux, check lux, their standard errors): the mean over the used rounds;
-        every round has the same estimator (same spp and film), so the per-round variance is
-        the mean of the moment rounds' variances, divided by the rounds used."""
+        """(calibration lux, check lux, their standard errors): the mean over the rounds; every
+        round has the same estimator (same spp and film), so the per-round variance is the mean
+        of the rounds' variances, divided by the rounds."""
         r = len(self.means)
         u = float(np.mean([m[0] for m in self.means]))
         c = float(np.mean([m[1] for m in self.means]))
@@ -281,45 +287,37 @@ def level_sigma_ev(weights: Mapping[str, float], estimates: Mapping[str, tuple[f
     return math.sqrt(sum(contrib.values())), contrib
 
 
-def calibrate_groups(read_plain: Callable[[str, int], Sequence[float]],
-                     read_moment: Callable[[str, int], tuple[Sequence[float], Sequence[float]]],
+def calibrate_groups(read_moment: Callable[[str, int], tuple[Sequence[float], Sequence[float]]],
                      groups: Sequence[str], weights: Mapping[str, float] | None, probe: ProbeSpec,
                      tolerance_ev: float, seed: int, where: str) -> ViewCalibration:
     """Probe every group until the achieved level is verified within tolerance with margin.
 
-    ``read_plain(group, seed)`` gives the two readings (lux) of one plain probe render,
-    ``read_moment(group, seed)`` two readings and their MC variances (lux^2) of one ``moment``
-    render; each has ``probe.spp`` samples per reading. ``weights``: each group's fraction of
-    the level at the probe (None without a lighting plan: weights then follow the readings
-    and nothing is enforced).
+    ``read_moment(group, seed)`` gives the two readings (lux) of one ``moment`` probe render
+    and their MC variances (lux^2), with ``probe.spp`` samples per reading. ``weights``: each
+    group's fraction of the level at the probe (None without a lighting plan: weights then
+    follow the readings and nothing is enforced).
 
-    Round 0 is the plain render seeded with ``seed`` (so a probe that is precise enough at
-    ``probe.spp`` gives exactly the readings it always gave); round r >= 1 is a ``moment``
-    render seeded with ``probe_round_seed(seed, r)`` (the same for every group, as the view's
-    renders). While the estimated error sigma (EV) of the achieved level exceeds
-    ``tolerance_ev / probe.margin_sigma``, the groups that carry more than their share of the
-    variance double their rounds, up to ``probe.spp_max`` samples per reading; past the cap it
-    raises :class:`CalibrationError` naming the group that dominates and what to change."""
+    Round r is seeded with ``probe_round_seed(seed, r)`` (round 0 with ``seed`` itself; the
+    same seeds for every group, as a view's renders), and every round gives its own variance,
+    so a group that is precise enough at ``probe.spp`` takes one render. While the estimated
+    error sigma (EV) of the achieved level exceeds ``tolerance_ev / probe.margin_sigma``, the
+    groups that carry more than their share of the variance double their rounds, up to
+    ``probe.spp_max`` samples per reading; past the cap it raises :class:`CalibrationError`
+    naming the group that dominates and what to change."""
     z = float(probe.margin_sigma)
     target = float(tolerance_ev) / z
     max_rounds = max(1, int(probe.spp_max) // int(probe.spp))
     states: dict[str, _GroupState] = {}
     for g in groups:
-        u0, c0 = read_plain(g, seed)[:2]
-        (u1, c1), (vu1, vc1) = read_moment(g, probe_round_seed(seed, 1))
-        states[g] = _GroupState([(u0, c0)], [(vu1, vc1)], (u1, c1), 2)
+        means, variances = read_moment(g, probe_round_seed(seed, 0))
+        states[g] = _GroupState([tuple(means[:2])], [tuple(variances[:2])])
 
     def grow(g: str, rounds: int) -> None:
         st = states[g]
         while st.n_used() < rounds:
-            r = st.n_used()
-            if r == 1:  # the variance round joins the mean
-                st.means.append(st.extra)
-                continue
-            (u, c), (vu, vc) = read_moment(g, probe_round_seed(seed, r))
+            (u, c), (vu, vc) = read_moment(g, probe_round_seed(seed, st.n_used()))
             st.means.append((u, c))
             st.variances.append((vu, vc))
-            st.renders += 1
 
     adaptive = weights is not None
     if not adaptive:  # absolute strengths: nothing to calibrate, so only report the error
@@ -354,5 +352,5 @@ def calibrate_groups(read_plain: Callable[[str, int], Sequence[float]],
     cal = {}
     for g, st in states.items():
         u, c, su, sc = st.estimate()
-        cal[g] = GroupCalibration(u, c, su, sc, st.n_used() * per_round, st.renders)
+        cal[g] = GroupCalibration(u, c, su, sc, st.n_used() * per_round, st.n_used())
     return ViewCalibration(cal, sigma, target, z)

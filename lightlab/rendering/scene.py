@@ -355,30 +355,27 @@ class SceneRenderer:
         return readings
 
     def calibrate_probe(self, view: ViewSpec, weights, probe: ProbeSpec, position_m, seed: int,
-                        tolerance_ev: float) -> ViewCalibration:
+                        tolerance_ev: float, scope: str = "view") -> ViewCalibration:
         """Calibration and check readings (lux at unit scale) of every light group at
         ``position_m`` (m), sampled until the estimated Monte Carlo error of the achieved level
         is ``tolerance_ev / probe.margin_sigma`` (EV); ``weights``: each group's fraction of a
-        level at the probe (None without a lighting plan). See
+        level at the probe (None without a lighting plan); ``scope``: "scene" where the readings
+        serve every view (``probe.normal: up``; ``view`` then only names the error's place). See
         :func:`lightlab.rendering.probe.calibrate_groups`."""
         t0 = time.perf_counter()
         set_variant(self.variant)
-        where = f"scene {self.spec.unit_id} view {view.im_id}"
+        where = f"scene {self.spec.unit_id} " + ("(probe per scene)" if scope == "scene" else f"view {view.im_id}")
         center = view.camera_center_m
-
         rgb: dict = {}
-
-        def plain(group: str, s: int):
-            return self._probe.estimates(center, group, probe, position_m, s, 2, where=f"{where} group {group!r}",
-                                         rgb_out=rgb)
 
         def moment(group: str, s: int):
             return self._probe.estimates_with_variance(center, group, probe, position_m, s, 2,
-                                                       where=f"{where} group {group!r}")
+                                                       where=f"{where} group {group!r}",
+                                                       rgb_out=rgb if group not in rgb else None)
 
-        cal = calibrate_groups(plain, moment, self._groups, weights, probe, tolerance_ev, int(seed), where)
+        cal = calibrate_groups(moment, self._groups, weights, probe, tolerance_ev, int(seed), where)
         chroma = {g: tuple(c / y for c in v) for g, v in rgb.items() if (y := float(luminance_nit(v))) > 0}
-        cal = dataclasses.replace(cal, chroma=chroma)
+        cal = dataclasses.replace(cal, chroma=chroma, scope=scope)
         self._timer.add("probe", time.perf_counter() - t0)
         return cal
 
