@@ -194,7 +194,7 @@ class ProbeSpec:
     camera; E = pi * Y. ``hide_objects`` removes the objects while probing."""
 
     radius_m: float = 0.01
-    spp: int = 8192  # samples per reading and probe render (one render per group and view at least)
+    spp: int = 8192  # samples per reading and probe render (one render per group at least, per view or per scene)
     tolerance_ev: float = 0.05
     hide_objects: bool = True
     # The probe keeps sampling until the estimated 1-sigma error of the achieved level is

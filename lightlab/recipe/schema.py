@@ -352,7 +352,8 @@ class ProbeConfig(_Strict):
         "cap on probe samples per reading (doubling from spp); past it the render stops, naming the group"))
     normal: Literal["camera", "up"] | None = Field(None, description=(
         "which way the probe disk faces: camera, or up (the horizontal work plane, on which lighting standards "
-        "state illuminance); default: up with a shipped `ladder`, else camera"))
+        "state illuminance; its readings then serve every view, so a planned scene is probed once); default: up "
+        "with a shipped `ladder`, else camera (probed per view)"))
 
     @model_validator(mode="after")
     def _spp_max(self):
