@@ -44,7 +44,10 @@ _CONDITIONS = {
         # Against the light: the sun's azimuth is drawn per view within 30 deg of the camera's
         # viewing direction (the sun ahead of the camera, out of frame above it), the glare case of
         # outdoor capture: the metal and glaze facing up mirror the sun, the faces seen are in shade.
-        "sun": {"role": "key", "lights": [{"type": "sunsky", "part": "sun", "elevation_deg": [35, 65],
+        # Elevation 53-70 deg: L5's 80 klx of sun on the table is a direct-normal 100-85 klx there, as a
+        # clear sun at sea level gives; a lower sun would need more (139 klx at 35 deg, above even the
+        # 133.8 klx outside the atmosphere).
+        "sun": {"role": "key", "lights": [{"type": "sunsky", "part": "sun", "elevation_deg": [53, 70],
                                            "azimuth_from_camera_deg": [-30, 30],
                                            "turbidity": 3.0, "ground_albedo": 0.2}]},
         "sky": {"role": "ambient", "lights": [{"type": "sunsky", "part": "sky", "direction_of": "sun",
