@@ -516,13 +516,16 @@ class DepthSensorSettings:
     OpenCV StereoSGBM with its left-right check and speckle filter. ``tof`` (Azure Kinect-like):
     a photon budget on the exact depth. Radiometric units: in-band (``band_nm``) irradiance in
     W m^-2; ``sources``: ((group, source type), ...); ``nir_albedo``: ((material name, albedo),
-    ...) overrides a material's NIR response with a diffuse one."""
+    ...) overrides a material's NIR response with a diffuse one. ``depth_hfov_deg``: the
+    horizontal field of view (deg) of the depth frame, which the IR pair renders as far as the
+    matcher's left band needs (:mod:`lightlab.plan.depth_frame`)."""
 
     sensor: Literal["ideal", "active_stereo", "tof"] = "ideal"
     preset: str | None = None
     baseline_m: float = 0.055
     projector_w_m2_at_1m: float = 0.4
     projector_fov_deg: tuple[float, float] = (67.0, 41.0)
+    depth_hfov_deg: float = 65.0
     dot_density_per_px: float = 0.06
     dot_sigma_px: float = 0.7
     band_nm: tuple[float, float] = (825.0, 875.0)

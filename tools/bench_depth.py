@@ -94,12 +94,16 @@ def object_figures(root: Path) -> dict:
 
 
 def _left_band_px(record: dict, f_px: float, width: int) -> int:
-    """Width (px) of active stereo's invalid band at the left edge (SGBM's disparity range);
-    0 for other sensors."""
-    settings = record.get("settings") or {}
+    """Width (px) of active stereo's invalid band at the colour frame's left edge: the record's
+    ``ir_frame.band_in_frame_px`` (0 where the IR frame's extra columns took it all), else (older
+    datasets) SGBM's disparity range; 0 for other sensors."""
     if record.get("sensor") != "active_stereo":
         return 0
-    from lightlab.camera.depth_stereo import num_disparities
+    frame = record.get("ir_frame")
+    if frame is not None:
+        return int(frame["band_in_frame_px"])
+    settings = record.get("settings") or {}
+    from lightlab.plan.depth_frame import num_disparities
     from lightlab.types import DepthSensorSettings
 
     return num_disparities(f_px, DepthSensorSettings(baseline_m=settings["baseline_m"],

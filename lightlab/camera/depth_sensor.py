@@ -1,10 +1,12 @@
 """The depth sensor of one light level: mix the IR renders with the level's group scales and
 run the configured sensor (:mod:`lightlab.camera.depth_stereo`, :mod:`lightlab.camera.depth_tof`).
 
-``ir``: ``{"left": {group: (H, W) radiance}, "right": {...}}`` from the IR renderer, with the
-emitter's render under :data:`EMITTER`; each group's image is its in-band radiance at unit
-scale, so the level's RGB scale of that group gives the level's NIR (the same linear mixing
-as the colour image). The result is Z in mm (0 = invalid) and its ``scene_light.json`` record.
+``ir``: ``{"left": {group: (H, W') radiance}, "right": {...}, "extra_left_px": n}`` from the
+IR renderer, with the emitter's render under :data:`EMITTER`; each group's image is its
+in-band radiance at unit scale, so the level's RGB scale of that group gives the level's NIR
+(the same linear mixing as the colour image). The IR frame is ``n`` columns wider than the
+colour frame on the left (:mod:`lightlab.plan.depth_frame`; absent: 0). The result is Z in
+mm on the colour frame (0 = invalid) and its ``scene_light.json`` record.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from lightlab.plan.depth_frame import ir_frame
 from lightlab.camera.depth_stereo import stereo_depth_mm
 from lightlab.camera.depth_tof import tof_depth_mm
 from lightlab.lighting.nir import IR_EMITTER_KEY
@@ -39,16 +42,24 @@ def mix_ambient(images: Mapping[str, np.ndarray], scales: Mapping[str, float], s
 def level_depth_mm(depth: DepthSensorSettings, K: np.ndarray, ir: Mapping[str, Mapping[str, np.ndarray]],
                    scales: Mapping[str, float], exact_depth_mm: np.ndarray,
                    rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-    """The sensor's depth (H, W) mm at one level and its record (``sensor``, ``fill_rate``,
-    ``ambient_to_pattern`` and the sensor's own counts)."""
+    """The sensor's depth (H, W) mm at one level on the colour frame of ``K`` (the shape of
+    ``exact_depth_mm``) and its record (``sensor``, ``fill_rate``, ``ambient_to_pattern``, the
+    sensor's own counts; active stereo: ``ir_frame``, where its left band lies)."""
     f_px = float(K[0, 0])
     shape = np.shape(exact_depth_mm)
     left = ir["left"]
-    amb_left = mix_ambient(left, scales, shape)
+    extra = int(ir.get("extra_left_px", 0))
+    ir_shape = np.shape(left[EMITTER])
+    if ir_shape != (shape[0], shape[1] + extra):
+        raise ValueError(f"IR renders {ir_shape} do not hold the colour frame {shape} with {extra} columns "
+                         "on the left")
+    amb_left = mix_ambient(left, scales, ir_shape)
     if depth.sensor == "active_stereo":
         right = ir["right"]
-        z, rec = stereo_depth_mm(amb_left, mix_ambient(right, scales, shape), left[EMITTER], right[EMITTER], f_px,
-                                 depth, rng)
+        z, rec = stereo_depth_mm(amb_left, mix_ambient(right, scales, ir_shape), left[EMITTER], right[EMITTER],
+                                 f_px, depth, rng, extra)
+        # the record says where the band lies for the columns these renders hold
+        rec["ir_frame"] = dataclasses.replace(ir_frame(K, shape[1], depth), extra_left_px=extra).record()
     elif depth.sensor == "tof":
         z, rec = tof_depth_mm(exact_depth_mm, left[EMITTER], amb_left, depth, rng)
     else:

@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from lightlab.plan.depth_frame import num_disparities
 from lightlab.errors import LightlabError
 from lightlab.types import DepthSensorSettings
 
@@ -57,19 +58,15 @@ def ir_capture(radiance: np.ndarray, e_per_unit: float, depth: DepthSensorSettin
     return dn.astype(np.uint8)
 
 
-def num_disparities(f_px: float, depth: DepthSensorSettings, width: int) -> int:
-    """SGBM's disparity range (a multiple of 16) covering depths down to ``min_depth_m``."""
-    d_max = f_px * depth.baseline_m / depth.min_depth_m
-    n = int(math.ceil(d_max / 16.0)) * 16
-    return max(16, min(n, (max(16, width // 2) // 16) * 16))
-
-
-def sgbm_disparity(left8: np.ndarray, right8: np.ndarray, f_px: float, depth: DepthSensorSettings) -> np.ndarray:
-    """Disparity (H, W) float32 px of the left image (<= 0 where invalid)."""
+def sgbm_disparity(left8: np.ndarray, right8: np.ndarray, f_px: float, depth: DepthSensorSettings,
+                   colour_width_px: int | None = None) -> np.ndarray:
+    """Disparity (H, W) float32 px of the left image (<= 0 where invalid). The disparity range
+    is that of a colour frame ``colour_width_px`` wide (default: the image's width)."""
     _need_cv2()
     bs = int(depth.block_size_px)
+    width = left8.shape[1] if colour_width_px is None else int(colour_width_px)
     matcher = cv2.StereoSGBM_create(
-        minDisparity=0, numDisparities=num_disparities(f_px, depth, left8.shape[1]), blockSize=bs,
+        minDisparity=0, numDisparities=num_disparities(f_px, depth, width), blockSize=bs,
         P1=8 * bs * bs, P2=32 * bs * bs, disp12MaxDiff=int(depth.lr_max_diff_px),
         uniquenessRatio=int(depth.uniqueness_ratio), speckleWindowSize=int(depth.speckle_window_px),
         # the single-threaded mode: the same bytes on any machine (3-way splits per thread)
@@ -121,18 +118,25 @@ def disparity_to_depth_mm(disp: np.ndarray, f_px: float, depth: DepthSensorSetti
 
 def stereo_depth_mm(ambient_left: np.ndarray, ambient_right: np.ndarray, pattern_left: np.ndarray,
                     pattern_right: np.ndarray, f_px: float, depth: DepthSensorSettings,
-                    rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-    """The sensor's depth (H, W) float64 mm (0 = invalid) from the IR radiance of the scene's
-    NIR (``ambient_*``) and of the pattern (``pattern_*``), and its record: fill rate, the
-    ambient-to-pattern ratio (mean over the left image) and the IR exposure."""
+                    rng: np.random.Generator, extra_left_px: int = 0) -> tuple[np.ndarray, dict]:
+    """The sensor's depth (H, W - ``extra_left_px``) float64 mm (0 = invalid) from the IR
+    radiance (H, W) of the scene's NIR (``ambient_*``) and of the pattern (``pattern_*``), and
+    its record: fill rate, the ambient-to-pattern ratio (means over the colour frame) and the
+    IR exposure. The IR frame holds ``extra_left_px`` columns left of the colour frame
+    (:mod:`lightlab.plan.depth_frame`); the IR camera meters and matches its whole frame,
+    and the depth aligned to colour is the crop."""
     left = np.asarray(ambient_left, np.float64) + pattern_left
     right = np.asarray(ambient_right, np.float64) + pattern_right
     k = exposure_e_per_unit(left, depth)
     left8, right8 = ir_capture(left, k, depth, rng), ir_capture(right, k, depth, rng)
-    disp = refine_subpixel(sgbm_disparity(left8, right8, f_px, depth), left8, right8, depth.subpixel_block_px)
-    z = disparity_to_depth_mm(disp, f_px, depth)
-    mean_pat = float(np.mean(pattern_left))
+    colour_width = left8.shape[1] - int(extra_left_px)
+    disp = refine_subpixel(sgbm_disparity(left8, right8, f_px, depth, colour_width), left8, right8,
+                           depth.subpixel_block_px)
+    z = disparity_to_depth_mm(disp[:, int(extra_left_px):], f_px, depth)
+    pattern_c = np.asarray(pattern_left)[:, int(extra_left_px):]
+    ambient_c = np.asarray(ambient_left)[:, int(extra_left_px):]
+    mean_pat = float(np.mean(pattern_c))
     record = {"fill_rate": float(np.count_nonzero(z) / z.size),
-              "ambient_to_pattern": float(np.mean(ambient_left) / mean_pat) if mean_pat > 0 else None,
+              "ambient_to_pattern": float(np.mean(ambient_c) / mean_pat) if mean_pat > 0 else None,
               "ir_e_per_unit": float(k), "ir_saturated_frac": float(np.mean(left8 == (1 << depth.ir_bits) - 1))}
     return z, record

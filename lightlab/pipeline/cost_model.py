@@ -32,6 +32,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from lightlab import types as T
+from lightlab.plan.depth_frame import ir_frame
 from lightlab.io.atomic import atomic_write_text, read_json
 from lightlab.io.cache import UnsafeCacheError, check_private_file, private_cache_dir
 
@@ -159,8 +160,10 @@ def view_cost_s(plan: T.DatasetPlan, constants: CostConstants) -> float:
     depth_s = 0.0
     if plan.depth.active:  # the sensor's IR renders (every group + its emitter, per IR camera) and its matching
         cameras = 2 if plan.depth.sensor == "active_stereo" else 1
-        depth_s = (constants.sample_s * cameras * (groups + 1) * px * plan.depth.ir_spp
-                   + DEPTH_MATCH_S_PER_PX * px * n_levels)
+        # over the IR frame: active stereo's is wider on the left by the band it takes off the colour frame
+        ir_px = (plan.width + ir_frame(plan.K, plan.width, plan.depth).extra_left_px) * plan.height
+        depth_s = (constants.sample_s * cameras * (groups + 1) * ir_px * plan.depth.ir_spp
+                   + DEPTH_MATCH_S_PER_PX * ir_px * n_levels)
     return (constants.fixed_s + constants.sample_s * groups * px * plan.render.spp
             + constants.develop_s_per_px * px * images + depth_s)
 

@@ -18,11 +18,12 @@ _D = DepthSensorSettings()
 SOURCE_TYPES = ("led", "fluorescent", "halogen", "incandescent", "daylight")
 
 #: Device presets: only the values that differ from :class:`lightlab.types.DepthSensorSettings`.
-#: D415: 55 mm baseline, 850 nm dot projector, projector FOV 67 x 41 deg; D435: 50 mm baseline
-#: (Intel RealSense D400 series datasheet). Azure Kinect: 850 nm ToF (Microsoft hardware spec).
+#: D415: 55 mm baseline, 850 nm dot projector, projector FOV 67 x 41 deg, depth FOV 65 x 40 deg;
+#: D435: 50 mm baseline, depth FOV 87 x 58 deg (Intel RealSense D400 series datasheet, 337029).
+#: Azure Kinect: 850 nm ToF (Microsoft hardware spec).
 PRESETS: dict[str, dict] = {
-    "d415": {"baseline_m": 0.055, "projector_fov_deg": (67.0, 41.0)},
-    "d435": {"baseline_m": 0.050, "projector_fov_deg": (90.0, 63.0)},
+    "d415": {"baseline_m": 0.055, "projector_fov_deg": (67.0, 41.0), "depth_hfov_deg": 65.0},
+    "d435": {"baseline_m": 0.050, "projector_fov_deg": (90.0, 63.0), "depth_hfov_deg": 87.0},
     "azure_kinect": {"max_depth_m": 3.86, "min_depth_m": 0.5},
 }
 PRESET_SENSOR = {"d415": "active_stereo", "d435": "active_stereo", "azure_kinect": "tof"}
@@ -44,6 +45,9 @@ class DepthConfig(BaseModel):
         None, gt=0, le=1000, description="projector in-band irradiance at 1 m on axis, mean over the pattern "
                                           "(W m^-2)")
     projector_fov_deg: tuple[float, float] | None = Field(None, description="projector field of view [h, v] deg")
+    depth_hfov_deg: float | None = Field(
+        None, gt=10, lt=170, description="horizontal field of view of the active-stereo depth frame (deg; D415 65, "
+        "D435 87): its reach beyond the colour frame's left edge takes SGBM's invalid band")
     dot_density_per_px: float | None = Field(None, gt=0.001, le=0.5, description="dots per camera pixel")
     dot_sigma_px: float | None = Field(None, gt=0.2, le=5, description="dot size (Gaussian sigma) in camera px")
     band_nm: tuple[float, float] | None = Field(None, description="IR band-pass [low, high] nm")

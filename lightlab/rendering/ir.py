@@ -8,8 +8,10 @@ diffuse one of that albedo) and every light recoloured to its in-band irradiance
 (:mod:`lightlab.lighting.nir`), so a light group rendered at unit scale and scaled by the
 level's RGB scale gives in-band radiance in W m^-2 sr^-1. The emitter (a dot projector
 half-way between the cameras, or the ToF illuminator at the camera) is one more scene whose
-pose follows each view. The left IR camera is the RGB camera (same K and pose, so the
-sensor's depth is aligned to colour); the right one sits ``baseline_m`` to its right.
+pose follows each view. The left IR camera is the RGB camera (same focal, principal ray and
+pose, so the sensor's depth is aligned to colour) with the depth frame's extra columns on the
+left (:mod:`lightlab.plan.depth_frame`: active stereo's invalid band falls there); the right
+one sits ``baseline_m`` to its right.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from lightlab.plan.depth_frame import ir_frame, ir_view
 from lightlab.lighting.nir import IR_EMITTER_KEY as EMITTER
 from lightlab.lighting.nir import light_nir_per_lux
 from lightlab.rendering import frames
@@ -107,10 +110,11 @@ def dot_pattern(depth: DepthSensorSettings, f_px: float) -> np.ndarray:
 
 
 class IRRenderer(SceneRenderer):
-    """IR renders of one scene for a depth sensor: ``render_group`` gives a light group's
-    in-band radiance per lux-scale (left or right camera), :meth:`render_emitter` the
-    emitter's. Images are (H, W) float32, W m^-2 sr^-1 at the group's unit scale (emitter:
-    at ``projector_w_m2_at_1m``). It reuses :class:`SceneRenderer`'s shape building and per-view
+    """IR renders of one scene for a depth sensor: :meth:`render_ir` gives a light group's
+    in-band radiance per lux-scale, or the emitter's (left or right camera). Images are
+    (H, W + :attr:`extra_left_px`) float32, W m^-2 sr^-1 at the group's unit scale (emitter: at
+    ``projector_w_m2_at_1m``); ``width`` and ``f_px`` are the colour camera's, and the IR frame
+    (:attr:`frame`) follows from the first view's K (or a centred one of focal ``f_px``). It reuses :class:`SceneRenderer`'s shape building and per-view
     sensor update but builds only the render scenes (no ground truth, probe or denoiser), so a
     change to those internals must keep this ``__init__`` in step."""
 
@@ -122,7 +126,11 @@ class IRRenderer(SceneRenderer):
         spec = ir_scene_spec(scene, depth)
         ir_settings = dataclasses.replace(settings, spp=int(depth.ir_spp), denoise="none")
         self.spec, self.settings, self.variant = spec, ir_settings, variant
-        self.width, self.height = int(width), int(height)
+        K_ref = spec.views[0].K if spec.views else np.array([[f_px, 0.0, width / 2 - 0.5],
+                                                              [0.0, f_px, height / 2 - 0.5], [0.0, 0.0, 1.0]])
+        self.frame = ir_frame(K_ref, int(width), depth)
+        self.colour_width = int(width)
+        self.width, self.height = int(width) + self.frame.extra_left_px, int(height)
         self._timer = _Timer()
         set_variant(variant)
         self.mitsuba_version = str(mi.__version__)
@@ -133,7 +141,7 @@ class IRRenderer(SceneRenderer):
         self._build_shapes()
         # only groups with NIR are rendered (an LED group adds nothing to the IR image)
         self._groups = tuple(g for g in spec.light_groups if self.ratios.get(g, 0.0) > 0.0)
-        self._sensor_dict = self._initial_sensor(spec.views[0] if spec.views else None)
+        self._sensor_dict = self._initial_sensor(self._ir_view(spec.views[0]) if spec.views else None)
         self._group_scenes, self._group_params = {}, {}
         for g in self._groups:
             d = {"type": "scene", "integrator": self._integrator_dict(), "sensor": self._sensor_dict}
@@ -149,6 +157,17 @@ class IRRenderer(SceneRenderer):
         self._view_of = {g: None for g in self._group_scenes}
         self._emitter_of = None
         self._timer.add("scene_build", time.perf_counter() - t0)
+
+    @property
+    def extra_left_px(self) -> int:
+        """Columns the IR frame holds left of the colour frame."""
+        return int(self.frame.extra_left_px)
+
+    def _ir_view(self, view: ViewSpec) -> ViewSpec:
+        """The left IR camera of a colour ``view`` (its frame widened on the left)."""
+        if int(view.width) != self.colour_width:
+            return view  # the film check names the mismatch
+        return ir_view(view, self.extra_left_px)
 
     @property
     def nir_groups(self) -> tuple[str, ...]:
@@ -193,16 +212,21 @@ class IRRenderer(SceneRenderer):
                                                                                              0.0, 0.0]))
 
     def render_ir(self, view: ViewSpec, group: str, right: bool = False) -> np.ndarray:
-        """In-band radiance (H, W) float32 of ``group`` (or :data:`EMITTER`) seen by the left
-        (``right`` False) or right IR camera."""
+        """In-band radiance (H, W + :attr:`extra_left_px`) float32 of ``group`` (or
+        :data:`EMITTER`) seen by the left (``right`` False) or right IR camera of the colour
+        ``view``."""
+        view = self._ir_view(view)
         if group == EMITTER:
             self._place_emitter(view)
         img = self.render_group(self._camera(view, right), group)
         return np.ascontiguousarray(img @ _LUMA.astype(np.float32))
 
     def render_view(self, view: ViewSpec, pair: bool = True) -> dict:
-        """Every IR render of ``view``: ``{"left": {group: img}, "right": {...}}`` with the
-        emitter under :data:`EMITTER`; ``right`` only when ``pair``."""
+        """Every IR render of ``view``: ``{"left": {group: img}, "right": {...}, "extra_left_px":
+        n}`` with the emitter under :data:`EMITTER`; ``right`` only when ``pair``; the images
+        hold ``n`` columns left of the colour frame."""
         sides = ("left", "right") if pair else ("left",)
-        return {side: {g: self.render_ir(view, g, side == "right") for g in (*self._groups, EMITTER)}
-                for side in sides}
+        out: dict = {side: {g: self.render_ir(view, g, side == "right") for g in (*self._groups, EMITTER)}
+                     for side in sides}
+        out["extra_left_px"] = self.extra_left_px
+        return out
