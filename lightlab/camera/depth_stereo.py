@@ -12,8 +12,6 @@ depths outside [min_depth_m, max_depth_m] are 0, as the D4xx writes them.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from lightlab.plan.depth_frame import num_disparities

@@ -114,9 +114,10 @@ class IRRenderer(SceneRenderer):
     in-band radiance per lux-scale, or the emitter's (left or right camera). Images are
     (H, W + :attr:`extra_left_px`) float32, W m^-2 sr^-1 at the group's unit scale (emitter: at
     ``projector_w_m2_at_1m``); ``width`` and ``f_px`` are the colour camera's, and the IR frame
-    (:attr:`frame`) follows from the first view's K (or a centred one of focal ``f_px``). It reuses :class:`SceneRenderer`'s shape building and per-view
-    sensor update but builds only the render scenes (no ground truth, probe or denoiser), so a
-    change to those internals must keep this ``__init__`` in step."""
+    (:attr:`frame`) follows from the first view's K (or a centred one of focal ``f_px``). It
+    reuses :class:`SceneRenderer`'s shape building and per-view sensor update but builds only
+    the render scenes (no ground truth, probe or denoiser), so a change to those internals must
+    keep this ``__init__`` in step."""
 
     def __init__(self, scene: SceneSpec, settings: RenderSettings, variant: str, width: int, height: int,
                  depth: DepthSensorSettings, f_px: float):
