@@ -16,10 +16,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from lightlab.plan.depth_frame import ir_frame
 from lightlab.camera.depth_stereo import stereo_depth_mm
 from lightlab.camera.depth_tof import tof_depth_mm
 from lightlab.lighting.nir import IR_EMITTER_KEY
+from lightlab.plan.depth_frame import ir_frame
 from lightlab.types import DepthSensorSettings
 
 EMITTER = IR_EMITTER_KEY  # the emitter's render among a view's IR renders

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from lightlab.plan.depth_frame import num_disparities
 from lightlab.errors import LightlabError
+from lightlab.plan.depth_frame import num_disparities
 from lightlab.types import DepthSensorSettings
 
 try:  # opencv-python-headless: the extra lightlab[depth]

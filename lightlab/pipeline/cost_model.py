@@ -32,9 +32,9 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from lightlab import types as T
-from lightlab.plan.depth_frame import ir_frame
 from lightlab.io.atomic import atomic_write_text, read_json
 from lightlab.io.cache import UnsafeCacheError, check_private_file, private_cache_dir
+from lightlab.plan.depth_frame import ir_frame
 
 log = logging.getLogger(__name__)
 CACHE_KIND = "calibration"

@@ -24,9 +24,9 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from lightlab.plan.depth_frame import ir_frame, ir_view
 from lightlab.lighting.nir import IR_EMITTER_KEY as EMITTER
 from lightlab.lighting.nir import light_nir_per_lux
+from lightlab.plan.depth_frame import ir_frame, ir_view
 from lightlab.rendering import frames
 from lightlab.rendering.backend import set_variant
 from lightlab.rendering.emitters import PROJECTOR_LUX_PER_SCALE, BitmapCache
