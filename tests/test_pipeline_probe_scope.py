@@ -96,3 +96,33 @@ def test_resume_with_a_scene_probe_gives_identical_bytes(tmp_path, monkeypatch, 
     assert "1 of 3 views were already written" in capsys.readouterr().err
     a, b = _files(plain), _files(target)
     assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []
+
+
+def test_resume_with_lights_turned_per_view_gives_identical_bytes(tmp_path, monkeypatch, capsys):
+    """With L5's sun turned per view (the `conditions` ladder), the scene's probe is taken with
+    view 0's lights, also when a run resumes at a later view (it once took the resumed view's:
+    a Ray worker killed mid-unit then wrote other bytes than a plain run)."""
+    from lightlab.pipeline import unit as unit_mod
+    from lightlab.pipeline.run import render_plan
+    from lightlab.plan.build import plan_from_file
+
+    recipe = tiny_recipe(**{"splits.test.scenes": 1, "splits.test.images_per_scene": 2,
+                            "lighting": {"ladder": "conditions"}})
+    plan = plan_from_file(write_recipe(tmp_path, recipe))
+    assert plan.scenes[0].view_lights is not None
+    plain = tmp_path / "a" / "dsplain"
+    render_plan(plan, plain, progress=False)
+    marker = unit_mod._view_marker
+
+    def stop_after_first(out, view):
+        marker(out, view)
+        raise RuntimeError("stopped after the first view")
+
+    monkeypatch.setattr(unit_mod, "_view_marker", stop_after_first)
+    target = tmp_path / "b" / "dsresumed"
+    with pytest.raises(RuntimeError, match="stopped after the first view"):
+        render_plan(plan, target, progress=False)
+    monkeypatch.setattr(unit_mod, "_view_marker", marker)
+    render_plan(plan, target, progress=False)
+    a, b = _files(plain), _files(target)
+    assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []

@@ -327,7 +327,13 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     pending = None
     render_only_s = 0.0
     aux_only_s = 0.0  # the denoiser's albedo/normal AOV renders (inside "denoise")
-    scene_cal = None  # the scene's probe, where one serves every view (computed at the first view rendered)
+    scene_cal = None  # the scene's probe, where one serves every view
+    if probe_per_scene(plan, scene) and restored < len(scene.views):
+        # before any view turns the lights (azimuth_from_camera_deg): the renderer holds view 0's, so a
+        # resumed unit calibrates in the same state as a fresh one and writes the same bytes
+        t0 = time.perf_counter()
+        scene_cal = calibrate_probe(plan, scene, scene.views[0], renderer, "scene")
+        timings["probe"] += time.perf_counter() - t0
     for k in range(restored, len(scene.views)):
         raise_if_interrupted()  # a Ctrl-C that a library swallowed stops here
         view, vscene = scene.views[k], scene.view_scene(k)
@@ -345,10 +351,6 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
                 ir_renderer = IRRenderer(vscene, plan.render, renderer.variant, plan.width, plan.height, plan.depth,
                                          float(view.K[0, 0]))
             timings["scene_build"] += time.perf_counter() - t0
-        if scene_cal is None and probe_per_scene(plan, scene):
-            t0 = time.perf_counter()
-            scene_cal = calibrate_probe(plan, scene, view, renderer, "scene")
-            timings["probe"] += time.perf_counter() - t0
         vi = render_view_inputs(plan, vscene, view, renderer, timings, ir_renderer, scene_cal)
         result.depth_clipped_px += vi.depth_clipped_px
         gt_poses = []

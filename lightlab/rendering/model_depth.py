@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+from scipy.spatial import HalfspaceIntersection, QhullError
 
 from lightlab.errors import LightlabError
 from lightlab.rendering import frames
@@ -173,8 +174,6 @@ def _enclosing_vertices(verts: np.ndarray, n_dirs: int = 64) -> np.ndarray | Non
     pose with the polytope in front of the camera; ~140 points however fine the mesh (the
     study's four models). None when Qhull cannot build it (a flat model): its windows are then
     cast whole."""
-    from scipy.spatial import HalfspaceIntersection, QhullError  # scipy: a core dependency, loaded only here
-
     i = np.arange(n_dirs) + 0.5
     polar, azim = np.arccos(1.0 - 2.0 * i / n_dirs), np.pi * (1.0 + 5.0 ** 0.5) * i  # Fibonacci sphere
     dirs = np.stack([np.cos(azim) * np.sin(polar), np.sin(azim) * np.sin(polar), np.cos(polar)], axis=1)
