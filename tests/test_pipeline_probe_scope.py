@@ -34,6 +34,23 @@ def _files(root: Path) -> dict[str, bytes]:
             and p.name != "lightlab_run.json"}
 
 
+def _stop_after_first_view(plan, target: Path, monkeypatch) -> None:
+    """Render ``plan`` into ``target`` and stop it right after its first view is written."""
+    from lightlab.pipeline import unit as unit_mod
+    from lightlab.pipeline.run import render_plan
+
+    marker = unit_mod._view_marker
+
+    def stop_after_first(out, view):
+        marker(out, view)
+        raise RuntimeError("stopped after the first view")
+
+    monkeypatch.setattr(unit_mod, "_view_marker", stop_after_first)
+    with pytest.raises(RuntimeError, match="stopped after the first view"):
+        render_plan(plan, target, progress=False)
+    monkeypatch.setattr(unit_mod, "_view_marker", marker)
+
+
 def test_scene_seed_depends_on_the_unit_only():
     a = scene_probe_seed(7, "test", 0)
     assert a == scene_probe_seed(7, "test", 0) and 0 <= a < 2 ** 32
@@ -72,24 +89,14 @@ def test_upward_probe_runs_once_per_scene_and_camera_probe_per_view(tmp_path, mo
 def test_resume_with_a_scene_probe_gives_identical_bytes(tmp_path, monkeypatch, capsys):
     """A run stopped after its first view resumes at the second, where it computes the scene's
     probe again: the same seed and the same geometry give the same bytes as a plain run."""
-    from lightlab.pipeline import unit as unit_mod
     from lightlab.pipeline.run import render_plan
 
     plan = _plan(tmp_path, "up")
     plain = tmp_path / "a" / "dsplain"
     render_plan(plan, plain, progress=False)
 
-    marker = unit_mod._view_marker
-
-    def stop_after_first(out, view):
-        marker(out, view)
-        raise RuntimeError("stopped after the first view")
-
-    monkeypatch.setattr(unit_mod, "_view_marker", stop_after_first)
     target = tmp_path / "b" / "dsresumed"
-    with pytest.raises(RuntimeError, match="stopped after the first view"):
-        render_plan(plan, target, progress=False)
-    monkeypatch.setattr(unit_mod, "_view_marker", marker)
+    _stop_after_first_view(plan, target, monkeypatch)
     assert len(list((target / ".lightlab" / "views").rglob("*.json"))) == 1
     capsys.readouterr()
     render_plan(plan, target, progress=False)
@@ -102,7 +109,6 @@ def test_resume_with_lights_turned_per_view_gives_identical_bytes(tmp_path, monk
     """With L5's sun turned per view (the `conditions` ladder), the scene's probe is taken with
     view 0's lights, also when a run resumes at a later view (it once took the resumed view's:
     a Ray worker killed mid-unit then wrote other bytes than a plain run)."""
-    from lightlab.pipeline import unit as unit_mod
     from lightlab.pipeline.run import render_plan
     from lightlab.plan.build import plan_from_file
 
@@ -112,17 +118,8 @@ def test_resume_with_lights_turned_per_view_gives_identical_bytes(tmp_path, monk
     assert plan.scenes[0].view_lights is not None
     plain = tmp_path / "a" / "dsplain"
     render_plan(plan, plain, progress=False)
-    marker = unit_mod._view_marker
-
-    def stop_after_first(out, view):
-        marker(out, view)
-        raise RuntimeError("stopped after the first view")
-
-    monkeypatch.setattr(unit_mod, "_view_marker", stop_after_first)
     target = tmp_path / "b" / "dsresumed"
-    with pytest.raises(RuntimeError, match="stopped after the first view"):
-        render_plan(plan, target, progress=False)
-    monkeypatch.setattr(unit_mod, "_view_marker", marker)
+    _stop_after_first_view(plan, target, monkeypatch)
     render_plan(plan, target, progress=False)
     a, b = _files(plain), _files(target)
     assert a.keys() == b.keys() and [k for k in a if a[k] != b[k]] == []

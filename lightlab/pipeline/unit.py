@@ -327,6 +327,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     pending = None
     render_only_s = 0.0
     aux_only_s = 0.0  # the denoiser's albedo/normal AOV renders (inside "denoise")
+    ir_only_s = 0.0  # mi.render of the IR renderers replaced mid-unit (each keeps its own counter)
     scene_cal = None  # the scene's probe, where one serves every view
     if probe_per_scene(plan, scene) and restored < len(scene.views):
         # before any view turns the lights (azimuth_from_camera_deg): the renderer holds view 0's, so a
@@ -343,6 +344,8 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
         if per_view and k != renderer_view:
             render_only_s += float(renderer.timings().get("render", {}).get("seconds", 0.0))
             aux_only_s += float(renderer.timings().get("aux", {}).get("seconds", 0.0))
+            if ir_renderer is not None:
+                ir_only_s += float(ir_renderer.timings().get("render", {}).get("seconds", 0.0))
             t0 = time.perf_counter()
             # the object-free probe scenes carry over only where the lights stay (a replayed scene)
             renderer, renderer_view = SceneRenderer(vscene, plan.render, variant, plan.width, plan.height,
@@ -381,6 +384,7 @@ def render_unit(plan: T.DatasetPlan, scene: T.SceneSpec, out_root: Path, variant
     if aux_only_s > 0:
         timings["denoise_aux_mitsuba_render_only"] = aux_only_s
     if ir_renderer is not None:
-        timings["depth_ir_mitsuba_render_only"] = float(ir_renderer.timings().get("render", {}).get("seconds", 0.0))
+        timings["depth_ir_mitsuba_render_only"] = ir_only_s + float(ir_renderer.timings().get("render", {})
+                                                                   .get("seconds", 0.0))
     result.timings_s = dict(timings)
     return result
